@@ -1,0 +1,64 @@
+"""Eq. 38 residual: zero at the truth, its relation to J2's e2, and Jacobians vs GTSAM's numerical derivatives."""
+import numpy as np
+import pytest
+from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22
+
+from factors import flow_model as fm
+from factors.foe_residual import expansion, foe_residual
+
+
+def _frame(rng, n=40):
+    mu, nu = rng.uniform(-0.4, 0.4, n), rng.uniform(-0.5, 0.5, n)
+    depth = rng.uniform(20, 300, n)
+    omega = rng.normal(scale=0.5, size=3)
+    V = np.array([5.0, -3.0, 90.0]) + rng.normal(scale=2, size=3)
+    mu_dot, nu_dot = fm.optical_flow(mu, nu, omega, V, depth)
+    return mu, nu, mu_dot, nu_dot, omega, V
+
+
+@pytest.mark.parametrize("whiten", [False, True])
+def test_zero_at_truth_for_any_scale_of_velocity(whiten):
+    rng = np.random.default_rng(0)
+    mu, nu, mu_dot, nu_dot, omega, V = _frame(rng)
+    for t in (V, V / np.linalg.norm(V), V / V[2], -V):
+        e = foe_residual(mu, nu, mu_dot, nu_dot, omega, t, whiten=whiten)
+        np.testing.assert_allclose(e, 0.0, atol=1e-12)
+    assert np.all(expansion(mu, nu, mu_dot, nu_dot, omega, V) > 0)
+    assert np.all(expansion(mu, nu, mu_dot, nu_dot, omega, -V) < 0)
+    e_wrong = foe_residual(mu, nu, mu_dot, nu_dot, omega + 0.01, V, whiten=whiten)
+    assert np.max(np.abs(e_wrong)) > 1e-4
+
+
+def test_eq38_form_and_whitened_is_perpendicular_flow():
+    rng = np.random.default_rng(1)
+    mu, nu, mu_dot, nu_dot, omega, V = _frame(rng)
+    mu_dot = mu_dot + rng.normal(scale=1e-3, size=mu.size)
+    mu_F, nu_F = V[0] / V[2], V[1] / V[2]
+    mu_R, nu_R = fm.rotational_flow(mu, nu, omega)
+    eq38 = (mu_dot - mu_R) * (nu - nu_F) - (nu_dot - nu_R) * (mu - mu_F)
+    np.testing.assert_allclose(foe_residual(mu, nu, mu_dot, nu_dot, omega, [mu_F, nu_F, 1.0]), eq38)
+    # whitened = flow component perpendicular to the ray from the FOE (sign aside)
+    ray = np.column_stack([mu - mu_F, nu - nu_F])
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    flow_t = np.column_stack([mu_dot - mu_R, nu_dot - nu_R])
+    perp = flow_t[:, 0] * ray[:, 1] - flow_t[:, 1] * ray[:, 0]
+    np.testing.assert_allclose(
+        foe_residual(mu, nu, mu_dot, nu_dot, omega, V / np.linalg.norm(V), whiten=True), perp,
+        atol=1e-12)
+
+
+@pytest.mark.parametrize("whiten", [False, True])
+@pytest.mark.parametrize("seed", range(3))
+def test_jacobians_match_numerical_derivative(whiten, seed):
+    rng = np.random.default_rng(seed)
+    mu, nu, mu_dot, nu_dot, omega, V = _frame(rng, n=12)
+    mu_dot = mu_dot + rng.normal(scale=1e-2, size=mu.size)
+    t = V / np.linalg.norm(V) + rng.normal(scale=0.05, size=3)
+
+    def f(w, tt):
+        return foe_residual(mu, nu, mu_dot, nu_dot, w, tt, whiten=whiten)
+
+    H = [None, None]
+    foe_residual(mu, nu, mu_dot, nu_dot, omega, t, H=H, whiten=whiten)
+    np.testing.assert_allclose(H[0], numericalDerivative21(f, omega, t), atol=1e-7)
+    np.testing.assert_allclose(H[1], numericalDerivative22(f, omega, t), atol=1e-7)
