@@ -3,6 +3,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from factors import frames
+
 
 @dataclass
 class FrameFlow:
@@ -39,3 +41,111 @@ class FrameFlow:
         """The same frame restricted to features ``index`` (mask or integer array)."""
         return FrameFlow(self.frame, self.t_s, self.track_id[index], self.mu[index],
                          self.nu[index], self.mu_dot[index], self.nu_dot[index])
+
+
+_TRACK_COLUMNS = ("frame", "t_s", "track_id", "x_px", "y_px")
+
+
+def flows_from_tracks(tracks, camera):
+    """Optical flow of every tracked feature at every frame, by finite differences of its track.
+
+    Pixels are undistorted and normalised with ``camera.normalise`` and mapped to the paper's
+    image axes (:func:`factors.frames.paper_from_normalised_cv`). A feature seen at the previous
+    and the next frame of the log gets the 3-point central difference for non-uniform steps
+    (error O(dt^2)); one seen at only one neighbouring frame gets the two-frame one-sided
+    difference (error O(dt)); one seen at neither is left out of that frame.
+
+    Parameters
+    ----------
+    tracks : dict of str -> array, shape (N,)
+        ``frame`` (int), ``t_s`` (s), ``track_id`` (int), ``x_px``, ``y_px`` (distorted pixels,
+        OpenCV convention), as from :func:`datasets.flightlog.read_tracks`. Row order is free.
+    camera : datasets.camera.CameraModel
+
+    Returns
+    -------
+    flows : list of FrameFlow
+        One per frame present in ``tracks``, in frame order (a frame may have no features);
+        features sorted by ``track_id``.
+
+    Raises
+    ------
+    ValueError
+        Missing columns, columns of unequal length, a (frame, track_id) pair given twice, or a
+        frame with two times, or frames whose times do not increase with frame number.
+    """
+    missing = [c for c in _TRACK_COLUMNS if c not in tracks]
+    if missing:
+        raise ValueError(f"tracks lack column(s) {', '.join(missing)}")
+    frame = np.asarray(tracks["frame"]).astype(np.int64)
+    track_id = np.asarray(tracks["track_id"]).astype(np.int64)
+    t = np.asarray(tracks["t_s"], dtype=float)
+    px = np.column_stack([np.asarray(tracks["x_px"], dtype=float),
+                          np.asarray(tracks["y_px"], dtype=float)])
+    if not (len(frame) == len(track_id) == len(t) == len(px)):
+        raise ValueError("tracks columns have different lengths")
+
+    frames_u, fi = np.unique(frame, return_inverse=True)
+    t_frame = np.full(len(frames_u), np.nan)
+    t_frame[fi] = t
+    if np.any(t_frame[fi] != t):
+        raise ValueError("tracks give one frame two different times")
+    if np.any(np.diff(t_frame) <= 0):
+        raise ValueError("tracks' frame times do not increase with frame number")
+
+    xn, yn = camera.normalise(px)
+    mu, nu = frames.paper_from_normalised_cv(xn, yn)
+
+    # Sort by (track, frame index): consecutive rows of one track at adjacent frames of the log
+    # are the neighbours of a difference.
+    order = np.lexsort((fi, track_id))
+    tid_s, fi_s, mu_s, nu_s = track_id[order], fi[order], mu[order], nu[order]
+    same_track = tid_s[1:] == tid_s[:-1]
+    if np.any(same_track & (fi_s[1:] == fi_s[:-1])):
+        raise ValueError("tracks hold a (frame, track_id) pair twice")
+    link = same_track & (fi_s[1:] == fi_s[:-1] + 1)  # row j and j+1 are neighbours
+    n = len(order)
+    has_prev = np.zeros(n, dtype=bool)
+    has_next = np.zeros(n, dtype=bool)
+    has_prev[1:] = link
+    has_next[:-1] = link
+
+    mu_dot = np.full(n, np.nan)
+    nu_dot = np.full(n, np.nan)
+    t_s = t_frame[fi_s]
+    prev = np.maximum(np.arange(n) - 1, 0)
+    nxt = np.minimum(np.arange(n) + 1, n - 1)
+    h1 = t_s - t_s[prev]  # only meaningful where has_prev
+    h2 = t_s[nxt] - t_s   # only meaningful where has_next
+
+    central = has_prev & has_next
+    c = np.flatnonzero(central)
+    if len(c):
+        a, b = h1[c], h2[c]
+        w_prev = -b / (a * (a + b))
+        w_here = (b - a) / (a * b)
+        w_next = a / (b * (a + b))
+        mu_dot[c] = w_prev * mu_s[c - 1] + w_here * mu_s[c] + w_next * mu_s[c + 1]
+        nu_dot[c] = w_prev * nu_s[c - 1] + w_here * nu_s[c] + w_next * nu_s[c + 1]
+    back = np.flatnonzero(has_prev & ~has_next)
+    mu_dot[back] = (mu_s[back] - mu_s[back - 1]) / h1[back]
+    nu_dot[back] = (nu_s[back] - nu_s[back - 1]) / h1[back]
+    fwd = np.flatnonzero(has_next & ~has_prev)
+    mu_dot[fwd] = (mu_s[fwd + 1] - mu_s[fwd]) / h2[fwd]
+    nu_dot[fwd] = (nu_s[fwd + 1] - nu_s[fwd]) / h2[fwd]
+
+    # Regroup the features that have flow by frame, track order within a frame.
+    keep = np.flatnonzero(has_prev | has_next)
+    keep = keep[np.argsort(fi_s[keep], kind="stable")]  # stable: tracks stay sorted
+    bounds = np.searchsorted(fi_s[keep], np.arange(len(frames_u) + 1))
+    out = []
+    for k, f in enumerate(frames_u):
+        s = keep[bounds[k]:bounds[k + 1]]
+        out.append(FrameFlow(frame=int(f), t_s=float(t_frame[k]), track_id=tid_s[s],
+                             mu=mu_s[s], nu=nu_s[s], mu_dot=mu_dot[s], nu_dot=nu_dot[s]))
+    return out
+
+
+def log_flows(log):
+    """:func:`flows_from_tracks` of a :class:`datasets.flightlog.FlightLog`."""
+    return flows_from_tracks(log.tracks, log.camera)

@@ -1,0 +1,166 @@
+"""Flow from tracks: exact on polynomial tracks, O(dt^2) against the flow model on synthetic truth.
+
+Tolerances reached against ``factors.flow_model.optical_flow`` at the synthetic truth (30 fps,
+~100 m/s, rates up to 1 rad/s, depths 30-300 m): with ``s = (|V|/d + |omega|)(1 + mu^2 + nu^2)``
+the feature's own rate scale (1/s), central differences are within ``0.5 dt^2 s^3`` (Taylor
+remainder ``dt^2/6 f'''``; 0.31 seen) and one-sided ones within ``1.0 dt s^2`` (``dt/2 f''``; 0.54
+seen), for nose, tilted and distorted cameras and pure rotation. At 30 fps that is a median
+central error about 1e-3 of the median flow; halving dt divides central errors by ~4.
+"""
+import numpy as np
+import pytest
+
+from datasets.camera import CameraModel
+from datasets.synthetic import camera_mount
+from factors import flow_model as fm
+from factors import frames
+from vgraph.flow import FrameFlow, flows_from_tracks, log_flows
+
+DISTORTED = CameraModel.from_fov(distortion=np.array([-0.25, 0.08, 0.001, -0.0015, -0.01]))
+
+
+def _exact(log, k, ff):
+    """Exact positions, flow and rate scale of the features of frame k at the synthetic truth."""
+    R_bp = log.camera.R_body_paper
+    mu, nu, d = fm.project(log.eta_paper(k, ff.track_id))
+    omega, V = R_bp.T @ log.omega_body(ff.t_s), R_bp.T @ log.velocity_body(ff.t_s)
+    mu_dot, nu_dot = fm.optical_flow(mu, nu, omega, V, d)
+    scale = (np.linalg.norm(V) / d + np.linalg.norm(omega)) * (1 + mu**2 + nu**2)
+    return mu, nu, mu_dot, nu_dot, scale
+
+
+def _central_mask(flows, k, ff):
+    """Features of frame k seen at both neighbouring frames."""
+    if k == 0 or k == len(flows) - 1:
+        return np.zeros(len(ff), dtype=bool)
+    prev, nxt = flows[k - 1].track_id, flows[k + 1].track_id
+    return np.isin(ff.track_id, prev) & np.isin(ff.track_id, nxt)
+
+
+@pytest.mark.parametrize("name, kwargs", [
+    ("nose", {}),
+    ("tilted", {"R_body_camera": camera_mount(pitch_down_rad=0.6, yaw_right_rad=0.4,
+                                              roll_rad=0.3)}),
+    ("distorted", {"camera": DISTORTED}),
+    ("pure rotation", {"velocity_body": np.zeros(3)}),
+])
+def test_flow_matches_model_at_truth(synthetic_log, name, kwargs):
+    log = synthetic_log(**kwargs)
+    flows = log_flows(log)
+    dt = 1.0 / 30.0
+    assert [f.frame for f in flows] == list(range(30))
+    n_central = n_one_sided = 0
+    for k, ff in enumerate(flows):
+        mu, nu, mu_dot, nu_dot, s = _exact(log, k, ff)
+        np.testing.assert_allclose(ff.mu, mu, atol=1e-9)
+        np.testing.assert_allclose(ff.nu, nu, atol=1e-9)
+        err = np.hypot(ff.mu_dot - mu_dot, ff.nu_dot - nu_dot)
+        c = _central_mask(flows, k, ff)
+        assert np.all(err[c] <= 0.5 * dt**2 * s[c] ** 3), name
+        assert np.all(err[~c] <= 1.0 * dt * s[~c] ** 2), name
+        n_central += c.sum()
+        n_one_sided += (~c).sum()
+    assert n_central > 10 * n_one_sided  # all but the first and last frames, mostly
+
+
+def test_central_differences_converge_at_second_order(synthetic_log):
+    # One 120 fps log subsampled to 60 and 30 fps: same points, same truth.
+    log = synthetic_log(n_frames=121, fps=120.0, n_points=100)
+    errs = {}
+    for step in (1, 2, 4):
+        keep = log.tracks["frame"] % step == 0
+        tracks = {c: v[keep] for c, v in log.tracks.items()}
+        flows = flows_from_tracks(tracks, log.camera)
+        e = {}
+        for j, ff in enumerate(flows):
+            c = _central_mask(flows, j, ff)
+            if ff.frame % 4 or not c.any():
+                continue
+            _, _, mu_dot, nu_dot, _ = _exact(log, ff.frame, ff.subset(c))
+            for tid, ei in zip(ff.track_id[c], np.hypot(ff.mu_dot[c] - mu_dot,
+                                                        ff.nu_dot[c] - nu_dot)):
+                e[(ff.frame, tid)] = ei
+        errs[step] = e
+    common = sorted(set(errs[1]) & set(errs[2]) & set(errs[4]))
+    assert len(common) > 500
+    e1, e2, e4 = (np.array([errs[s][key] for key in common]) for s in (1, 2, 4))
+    assert 3.5 < np.median(e2 / e1) < 4.5 and 3.5 < np.median(e4 / e2) < 4.5
+
+
+def _tracks(rows):
+    frame, t, tid, x, y = (np.array(c) for c in zip(*rows))
+    return {"frame": frame.astype(int), "t_s": t.astype(float), "track_id": tid.astype(int),
+            "x_px": x.astype(float), "y_px": y.astype(float)}
+
+
+def test_non_uniform_steps_gaps_and_empty_frames():
+    cam = CameraModel.from_fov(100, 80)
+    times = np.array([0.0, 0.1, 0.25, 0.3, 0.5])  # uneven steps
+    # Track 7: quadratic in time at every frame, so central differences are exact.
+    xn = lambda t: 0.1 + 0.3 * t - 0.8 * t**2  # noqa: E731
+    yn = lambda t: -0.05 + 0.2 * t + 0.5 * t**2  # noqa: E731
+    rows = [(k, t, 7, cam.cx + cam.fx * xn(t), cam.cy + cam.fy * yn(t))
+            for k, t in enumerate(times)]
+    # Track 3 seen at frames 0, 1, then 3: one-sided at 0 and 1, none at 3 (no neighbour).
+    rows += [(0, 0.0, 3, 10.0, 20.0), (1, 0.1, 3, 12.0, 21.0), (3, 0.3, 3, 15.0, 25.0)]
+    # Track 5 seen only at frame 2: no neighbour, no flow.
+    rows += [(2, 0.25, 5, 30.0, 30.0)]
+    rows.sort(key=lambda r: (r[0], r[2]))
+    # Frame 9 (t = 0.9) sees only a new, lone track: present in the output with no features.
+    rows += [(9, 0.9, 11, 40.0, 40.0)]
+    flows = flows_from_tracks(_tracks(rows), cam)
+    assert [f.frame for f in flows] == [0, 1, 2, 3, 4, 9]
+    assert [f.track_id.tolist() for f in flows] == [[3, 7], [3, 7], [7], [7], [7], []]
+    assert isinstance(flows[-1], FrameFlow) and len(flows[-1]) == 0
+    assert flows[2].t_s == 0.25
+    for k, ff in enumerate(flows[:5]):
+        i = ff.track_id.tolist().index(7)
+        t = times[k]
+        mu, nu = frames.paper_from_normalised_cv(xn(t), yn(t))
+        assert ff.mu[i] == pytest.approx(mu, abs=1e-14) and ff.nu[i] == pytest.approx(nu, abs=1e-14)
+        if 0 < k < 4:  # central: exact derivative of a quadratic
+            exp_x, exp_y = 0.3 - 1.6 * t, 0.2 + 1.0 * t
+        else:  # one-sided: slope of the chord to the only neighbour
+            j = 1 if k == 0 else 3
+            exp_x = (xn(times[j]) - xn(t)) / (times[j] - t)
+            exp_y = (yn(times[j]) - yn(t)) / (times[j] - t)
+        # mu = -yn, nu = xn
+        assert ff.nu_dot[i] == pytest.approx(exp_x, abs=1e-10)
+        assert ff.mu_dot[i] == pytest.approx(-exp_y, abs=1e-10)
+    # Track 3: frames 0 and 1 difference each other; at frame 3 it has no neighbour.
+    slope_x = (12.0 - 10.0) / cam.fx / 0.1
+    assert flows[0].nu_dot[0] == pytest.approx(slope_x)
+    assert flows[1].nu_dot[0] == pytest.approx(slope_x)
+    assert 3 not in flows[3].track_id
+
+
+def test_row_order_does_not_matter(synthetic_log, rng):
+    log = synthetic_log(n_frames=6, n_points=50)
+    perm = rng.permutation(len(log.tracks["frame"]))
+    shuffled = {c: v[perm] for c, v in log.tracks.items()}
+    for a, b in zip(log_flows(log), flows_from_tracks(shuffled, log.camera)):
+        assert a.frame == b.frame and a.t_s == b.t_s
+        for f in ("track_id", "mu", "nu", "mu_dot", "nu_dot"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+
+
+def test_lone_observation_and_empty_tracks():
+    lone = flows_from_tracks(_tracks([(0, 0.0, 0, 1.0, 1.0)]), CameraModel.from_fov())
+    assert len(lone) == 1 and lone[0].mu.size == 0
+    empty = {c: np.zeros(0) for c in ("frame", "t_s", "track_id", "x_px", "y_px")}
+    assert flows_from_tracks(empty, CameraModel.from_fov()) == []
+
+
+@pytest.mark.parametrize("rows, message", [
+    ([(0, 0.0, 1, 1.0, 1.0), (0, 0.0, 1, 2.0, 2.0)], r"\(frame, track_id\) pair twice"),
+    ([(0, 0.0, 1, 1.0, 1.0), (0, 0.1, 2, 2.0, 2.0)], "two different times"),
+    ([(0, 0.1, 1, 1.0, 1.0), (1, 0.0, 1, 2.0, 2.0)], "do not increase"),
+])
+def test_bad_tracks_are_rejected(rows, message):
+    with pytest.raises(ValueError, match=message):
+        flows_from_tracks(_tracks(rows), CameraModel.from_fov())
+
+
+def test_missing_column_is_rejected():
+    with pytest.raises(ValueError, match="lack column"):
+        flows_from_tracks({"frame": np.zeros(1)}, CameraModel.from_fov())
