@@ -1,0 +1,81 @@
+"""A whole simulated flight log from a scenario: fly, build the city, film it, add noise."""
+import numpy as np
+
+from datasets.city import build_city
+from datasets.flight import simulate_flight
+from datasets.observe import add_pixel_noise, assign_track_ids, observe_flight
+from datasets.scenario import Scenario, load_scenario
+
+
+def simulate(scenario, noise_px=0.0, noise="uniform", seed=0, out_dir=None, progress=False,
+             render=False):
+    """Simulate a scenario's flight and the feature tracks its camera records.
+
+    Parameters
+    ----------
+    scenario : Scenario, str or path
+        A loaded scenario, a shipped scenario's name or a YAML file.
+    noise_px : float
+        Pixel noise: half-width for ``uniform`` (the paper's 0.5 px), standard deviation for
+        ``gaussian``; independent per axis and observation.
+    noise : {"uniform", "gaussian"}
+    seed : int
+        Seed of the pixel noise (the city's seed is the scenario's ``environment.seed``).
+    out_dir : path, optional
+        If given, the log is written there (``camera.yaml``, ``tracks.csv``, ``truth.csv``).
+    progress : bool
+        Progress bars on stderr.
+    render : bool
+        Also render the camera images into ``out_dir/frames`` (needs ``out_dir``).
+
+    Returns
+    -------
+    datasets.flightlog.FlightLog
+        ``camera`` with ``trim_speed_m_s`` = the initial airspeed; ``tracks`` (``frame, t_s,
+        track_id, x_px, y_px``); ``truth`` (see :func:`datasets.flight.simulate_flight`).
+
+    Raises
+    ------
+    ValueError
+        Bad noise settings, or ``render`` without ``out_dir``; ScenarioError for a bad scenario.
+    """
+    from datasets.flightlog import FlightLog, write_log
+
+    if isinstance(noise_px, bool) or not isinstance(noise_px, (int, float)) \
+            or not np.isfinite(noise_px) or noise_px < 0:
+        raise ValueError(f"noise_px must be a finite number >= 0, got {noise_px!r}")
+    if noise not in ("uniform", "gaussian"):
+        raise ValueError(f"noise must be 'uniform' or 'gaussian', got {noise!r}")
+    if render and out_dir is None:
+        raise ValueError("render=True needs out_dir to write the frames into")
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    truth, city, obs = simulate_scene(scenario, progress=progress)
+    x, y = add_pixel_noise(obs["x_px"], obs["y_px"], noise_px, kind=noise, seed=seed)
+    tracks = {"frame": obs["frame"], "t_s": obs["t_s"],
+              "track_id": assign_track_ids(obs["frame"], obs["point"]), "x_px": x, "y_px": y}
+    log = FlightLog(path=None if out_dir is None else str(out_dir), camera=scenario.camera,
+                    tracks=tracks, truth=truth)
+    if out_dir is not None:
+        write_log(out_dir, scenario.camera, tracks, truth)
+        if render:
+            from datasets.render import render_frames
+            render_frames(scenario.camera, city, truth, out_dir, progress=progress)
+    return log
+
+
+def simulate_scene(scenario, progress=False):
+    """Fly the scenario, build its city and observe it (noise-free).
+
+    Returns
+    -------
+    truth : table
+        See :func:`datasets.flight.simulate_flight`.
+    city : datasets.city.City
+    obs : table
+        See :func:`datasets.observe.observe_flight` (``point`` indexes ``city.points``).
+    """
+    truth = simulate_flight(scenario)
+    city = build_city(scenario, truth)
+    obs = observe_flight(city, truth, scenario.camera, progress=progress)
+    return truth, city, obs
