@@ -39,7 +39,7 @@ def simulate(scenario, noise_px=0.0, noise="uniform", seed=0, out_dir=None, prog
     ValueError
         Bad noise settings, or ``render`` without ``out_dir``; ScenarioError for a bad scenario.
     """
-    from datasets.flightlog import FlightLog, write_log
+    from datasets.flightlog import write_log
 
     if isinstance(noise_px, bool) or not isinstance(noise_px, (int, float)) \
             or not np.isfinite(noise_px) or noise_px < 0:
@@ -51,17 +51,32 @@ def simulate(scenario, noise_px=0.0, noise="uniform", seed=0, out_dir=None, prog
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     truth, city, obs = simulate_scene(scenario, progress=progress)
-    x, y = add_pixel_noise(obs["x_px"], obs["y_px"], noise_px, kind=noise, seed=seed)
-    tracks = {"frame": obs["frame"], "t_s": obs["t_s"],
-              "track_id": assign_track_ids(obs["frame"], obs["point"]), "x_px": x, "y_px": y}
-    log = FlightLog(path=None if out_dir is None else str(out_dir), camera=scenario.camera,
-                    tracks=tracks, truth=truth)
+    log = log_from_scene(scenario, truth, obs, noise_px, noise, seed)
     if out_dir is not None:
-        write_log(out_dir, scenario.camera, tracks, truth)
+        log.path = str(out_dir)
+        write_log(out_dir, scenario.camera, log.tracks, truth)
         if render:
             from datasets.render import render_frames
             render_frames(scenario.camera, city, truth, out_dir, progress=progress)
     return log
+
+
+def log_from_scene(scenario, truth, obs, noise_px=0.0, noise="uniform", seed=0):
+    """The log a scene's observations make once pixel noise is added (nothing written).
+
+    Parameters as :func:`simulate`; ``truth`` and ``obs`` from :func:`simulate_scene`.
+
+    Returns
+    -------
+    datasets.flightlog.FlightLog
+        With ``path`` None.
+    """
+    from datasets.flightlog import FlightLog
+
+    x, y = add_pixel_noise(obs["x_px"], obs["y_px"], noise_px, kind=noise, seed=seed)
+    tracks = {"frame": obs["frame"], "t_s": obs["t_s"],
+              "track_id": assign_track_ids(obs["frame"], obs["point"]), "x_px": x, "y_px": y}
+    return FlightLog(path=None, camera=scenario.camera, tracks=tracks, truth=truth)
 
 
 def simulate_scene(scenario, progress=False):

@@ -1,0 +1,78 @@
+"""Per-frame solve times of J1, J2, J3 (prints medians; no pass/fail).
+
+Frames: 100 random features (60 x 47 deg field), depths 30-1500 m, random rates (0.3 rad/s per
+axis), 150 m/s with random alpha, beta, nose camera, flow noise equivalent to 0.5 px at 30 fps.
+BLAS is pinned to one thread so the figures are single-core.
+
+    .venv/bin/python benchmarks/bench_frame_solvers.py [--frames 600] [--features 100]
+"""
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from factors import flow_model as fm  # noqa: E402
+from factors import frames  # noqa: E402
+from vgraph import frame_solvers as fs  # noqa: E402
+from vgraph.flow import FrameFlow  # noqa: E402
+
+SPEED = 150.0
+
+
+def make_frames(n_frames, n_features, seed=0, noise=0.5 / 554.0 * 30.0):
+    """Random frames with flow noise, nose camera; returns (flows, R_body_paper)."""
+    rng = np.random.default_rng(seed)
+    R = frames.body_from_paper(frames.R_BODY_CAMERA_NOSE)
+    out = []
+    for k in range(n_frames):
+        omega = R.T @ rng.normal(scale=0.3, size=3)
+        V = R.T @ (SPEED * frames.velocity_direction_from_wind_angles(rng.uniform(-0.2, 0.3),
+                                                                      rng.uniform(-0.2, 0.2)))
+        mu, nu = rng.uniform(-0.39, 0.39, n_features), rng.uniform(-0.58, 0.58, n_features)
+        md, nd = fm.optical_flow(mu, nu, omega, V, rng.uniform(30.0, 1500.0, n_features))
+        out.append(FrameFlow(k, k / 30.0, np.arange(n_features), mu, nu,
+                             md + rng.normal(scale=noise, size=n_features),
+                             nd + rng.normal(scale=noise, size=n_features)))
+    return out, R
+
+
+def time_method(flows, R, method):
+    times = np.empty(len(flows))
+    statuses = {}
+    for i, f in enumerate(flows):
+        t0 = time.perf_counter()
+        est = fs.solve_frame(f, R, method, trim_speed_m_s=SPEED)
+        times[i] = time.perf_counter() - t0
+        statuses[est.status] = statuses.get(est.status, 0) + 1
+    return times, statuses
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=600)
+    ap.add_argument("--features", type=int, default=100)
+    ap.add_argument("--methods", default="j3,j2,j1")
+    args = ap.parse_args()
+    flows, R = make_frames(args.frames, args.features)
+    fs.solve_frame(flows[0], R, "j3")  # warm-up
+    print(f"{args.frames} frames x {args.features} features, one thread")
+    for method in args.methods.split(","):
+        times, statuses = time_method(flows, R, method)
+        ms = 1e3 * times
+        print(f"{method}: median {np.median(ms):.3f} ms, p90 {np.percentile(ms, 90):.3f} ms, "
+              f"max {ms.max():.2f} ms, total {times.sum():.2f} s; statuses {statuses}")
+    t = []
+    for f in flows:
+        t0 = time.perf_counter()
+        fs.solve_j3_rates(f)
+        t.append(time.perf_counter() - t0)
+    print(f"solve_j3_rates alone: median {1e3 * np.median(t):.3f} ms")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,337 @@
+"""The per-frame estimators J1, J2, J3 on flow with known truth.
+
+Frames are built from :mod:`factors.flow_model`: random features (60 deg x 47 deg field), depths
+30-1500 m, known body rates and velocity, for a nose camera and cameras turned 25 deg (pitched
+down) and 20 deg (yawed right, rolled). "0.5 px" flow noise is Gaussian with std
+``0.5 px / 554 px * 30 /s = 0.027 /s`` on each flow component (0.5 px position noise at 30 fps,
+focal length 554 px: a 640 px wide 60 deg camera).
+"""
+import numpy as np
+import pytest
+from gtsam.utils.numerical_derivative import numericalDerivative11
+
+from datasets.camera import CameraModel
+from datasets.synthetic import camera_mount, make_synthetic_log
+from factors import flow_model as fm
+from factors import frames
+from factors.foe_residual import expansion, foe_residual, translational_flow_estimate
+from vgraph import frame_solvers as fs
+from vgraph.flow import FrameFlow, log_flows
+from vgraph.least_squares import levenberg_marquardt
+from vgraph.parallax import fit_foe
+
+NOISE_05PX = 0.5 / 554.0 * 30.0
+SPEED = 150.0
+MOUNTS = {
+    "nose": frames.R_BODY_CAMERA_NOSE,
+    "pitched25": camera_mount(pitch_down_rad=np.deg2rad(25.0)),
+    "yawed20rolled": camera_mount(yaw_right_rad=np.deg2rad(20.0), roll_rad=np.deg2rad(15.0)),
+}
+
+
+def _frame(rng, R_body_camera, n=100, alpha=0.1, beta=-0.05, speed=SPEED, noise=0.0,
+           omega_body=None):
+    """A FrameFlow with truth (camera axes: omega, V, inverse depths; body: omega, alpha, beta)."""
+    R = frames.body_from_paper(R_body_camera)
+    omega_body = rng.normal(scale=0.3, size=3) if omega_body is None else np.asarray(omega_body)
+    V_body = speed * frames.velocity_direction_from_wind_angles(alpha, beta)
+    omega, V = R.T @ omega_body, R.T @ V_body
+    mu, nu = rng.uniform(-0.39, 0.39, n), rng.uniform(-0.58, 0.58, n)
+    depth = rng.uniform(30.0, 1500.0, n)
+    md, nd = fm.optical_flow(mu, nu, omega, V, depth)
+    md = md + rng.normal(scale=noise, size=n) if noise else md
+    nd = nd + rng.normal(scale=noise, size=n) if noise else nd
+    flow = FrameFlow(7, 0.25, np.arange(n), mu, nu, md, nd)
+    truth = dict(omega_cam=omega, V_cam=V, inv_depth=1.0 / depth, omega_body=omega_body,
+                 alpha=alpha, beta=beta)
+    return flow, R, truth
+
+
+# ------------------------------------------------------------------ noise-free recovery
+
+@pytest.mark.parametrize("mount", MOUNTS)
+@pytest.mark.parametrize("method", fs.METHODS)
+def test_noise_free_recovers_rates_and_angles(method, mount):
+    """Tolerances: rates 1e-8 rad/s, alpha and beta 1e-8 rad, over three frames."""
+    rng = np.random.default_rng(0)
+    for alpha, beta in [(0.1, -0.05), (-0.15, 0.2), (0.3, 0.0)]:
+        flow, R, truth = _frame(rng, MOUNTS[mount], alpha=alpha, beta=beta)
+        est = fs.solve_frame(flow, R, method, trim_speed_m_s=SPEED)
+        assert est.status == "ok"
+        assert est.n_features == len(flow) and est.t_s == flow.t_s
+        np.testing.assert_allclose(est.omega, truth["omega_body"], atol=1e-8)
+        assert abs(est.alpha - alpha) < 1e-8 and abs(est.beta - beta) < 1e-8
+
+
+@pytest.mark.parametrize("method", ["j1", "j2"])
+def test_wrong_trim_speed_changes_nothing_but_depth(method):
+    """The V/d scale ambiguity: J2's cost scales by (V'/V)^2 and J1's depths absorb |V|, so a
+    trim speed 40 % low or 50 % high gives the same rates and angles (to 1e-9, noise-free and
+    0.5 px noise); J1's inverse depths scale by V/V'."""
+    rng = np.random.default_rng(1)
+    for noise in (0.0, NOISE_05PX):
+        flow, R, truth = _frame(rng, MOUNTS["pitched25"], noise=noise)
+        right = fs.solve_frame_details(flow, R, method, SPEED)
+        for k in (0.6, 1.5):
+            wrong = fs.solve_frame_details(flow, R, method, k * SPEED)
+            assert wrong.status == "ok"
+            np.testing.assert_allclose(wrong.omega_body, right.omega_body, atol=1e-9)
+            np.testing.assert_allclose([wrong.alpha, wrong.beta], [right.alpha, right.beta],
+                                       atol=1e-9)
+            if method == "j1":
+                np.testing.assert_allclose(wrong.inv_depth, right.inv_depth / k, rtol=1e-6)
+                np.testing.assert_allclose(wrong.cost, right.cost, rtol=1e-6)
+            else:
+                np.testing.assert_allclose(wrong.cost, right.cost * k * k, rtol=1e-6, atol=1e-20)
+        if noise == 0.0:
+            np.testing.assert_allclose(right.inv_depth if method == "j1" else truth["inv_depth"],
+                                       truth["inv_depth"], rtol=1e-6)
+
+
+# ------------------------------------------------------------------ noisy: the minimum is reached
+
+@pytest.mark.parametrize("mount", MOUNTS)
+@pytest.mark.parametrize("method", fs.METHODS)
+def test_noisy_cost_at_estimate_not_above_truth(method, mount):
+    """0.5 px noise, 40 and 100 features, four frames: the method's own cost at its estimate is
+    at most its cost at the truth (J1: true rates, velocity and depths; J2: true rates and
+    velocity; J3: true rates and FOE), and the reported cost is that cost. Estimates are also
+    near the truth: rates within 0.1 rad/s, alpha and beta within 10 deg."""
+    rng = np.random.default_rng(2)
+    for n in (40, 100, 40, 100):
+        flow, R, truth = _frame(rng, MOUNTS[mount], n=n, noise=NOISE_05PX,
+                                alpha=rng.uniform(-0.2, 0.3), beta=rng.uniform(-0.3, 0.3))
+        sol = fs.solve_frame_details(flow, R, method, SPEED)
+        assert sol.status == "ok" and sol.converged
+        om, V = truth["omega_cam"], truth["V_cam"]
+        if method == "j1":
+            at_truth = fs.j1_cost(flow, om, V, truth["inv_depth"])
+            at_est = fs.j1_cost(flow, sol.omega_cam, SPEED * sol.t_solver, sol.inv_depth)
+        elif method == "j2":
+            at_truth = fs.j2_cost(flow, om, V)
+            at_est = fs.j2_cost(flow, sol.omega_cam, SPEED * sol.t_solver)
+        else:
+            at_truth = fs.j3_cost(flow, om, V[0] / V[2], V[1] / V[2])
+            t = sol.t_solver
+            at_est = fs.j3_cost(flow, sol.omega_cam, t[0] / t[2], t[1] / t[2])
+        np.testing.assert_allclose(sol.cost, at_est, rtol=1e-9)
+        assert at_est <= at_truth * (1 + 1e-12)
+        assert np.max(np.abs(sol.omega_body - truth["omega_body"])) < 0.1
+        assert abs(sol.alpha - truth["alpha"]) < np.deg2rad(10)
+        assert abs(sol.beta - truth["beta"]) < np.deg2rad(10)
+
+
+@pytest.mark.parametrize("method", fs.METHODS)
+def test_solution_is_a_stationary_point(method):
+    """At the estimate a Gauss-Newton step of the method's reduced cost, built from GTSAM's
+    numerical Jacobian of the residuals, is below 1e-7 (rad/s, rad): no better point nearby."""
+    rng = np.random.default_rng(3)
+    flow, R, truth = _frame(rng, MOUNTS["nose"], n=60, noise=NOISE_05PX)
+    sol = fs.solve_frame_details(flow, R, method, SPEED)
+    a, b = frames.wind_angles_from_velocity(R @ sol.t_solver)
+
+    def residual(x):
+        if method == "j3":
+            t = np.array([x[3], x[4], 1.0])
+        else:
+            t = R.T @ frames.velocity_direction_from_wind_angles(x[3], x[4])
+        return foe_residual(flow.mu, flow.nu, flow.mu_dot, flow.nu_dot, x[:3], t,
+                            whiten=(method == "j1"))
+
+    t = sol.t_solver
+    x = np.r_[sol.omega_cam, (t[0] / t[2], t[1] / t[2]) if method == "j3" else (a, b)]
+    J = numericalDerivative11(residual, x)
+    step = np.linalg.solve(J.T @ J, J.T @ residual(x))
+    assert np.max(np.abs(step)) < 1e-7
+
+
+# ------------------------------------------------------------------ mirror, mounts, sign
+
+@pytest.mark.parametrize("method", fs.METHODS)
+@pytest.mark.parametrize("alpha, beta", [(-0.15, 0.45), (0.25, -0.45)])
+def test_large_sideslip_signs_right(method, alpha, beta):
+    """Sideslip of +-26 deg and alpha of either sign: the mirror solution (``-t``, same FOE
+    collinearity cost) is rejected; angles to 1e-8 rad noise-free, 3 deg with 0.5 px noise."""
+    rng = np.random.default_rng(4)
+    for noise, tol in ((0.0, 1e-8), (NOISE_05PX, np.deg2rad(3.0))):
+        flow, R, truth = _frame(rng, MOUNTS["nose"], alpha=alpha, beta=beta, noise=noise)
+        sol = fs.solve_frame_details(flow, R, method, SPEED)
+        assert abs(sol.alpha - alpha) < tol and abs(sol.beta - beta) < tol
+        assert np.all(expansion(flow.mu, flow.nu, flow.mu_dot, flow.nu_dot, truth["omega_cam"],
+                                sol.t_cam) > 0) or noise
+        assert sol.t_cam @ truth["V_cam"] > 0
+
+
+def test_j3_rates_api_and_cost():
+    rng = np.random.default_rng(5)
+    flow, R, truth = _frame(rng, MOUNTS["pitched25"], noise=NOISE_05PX)
+    omega, t, cost = fs.solve_j3_rates(flow)
+    assert omega.shape == (3,) and t.shape == (3,)
+    np.testing.assert_allclose(np.linalg.norm(t), 1.0)
+    assert t @ truth["V_cam"] > 0  # signed along the motion
+    np.testing.assert_allclose(cost, fs.j3_cost(flow, omega, t[0] / t[2], t[1] / t[2]),
+                               rtol=1e-12)
+    np.testing.assert_allclose(omega, truth["omega_cam"], atol=0.05)
+
+
+def test_parallax_step_with_all_features_reproduces_step_one_foe():
+    """At fixed rates Eq. 41 is the division-free Eq. 30 with weight p^2: keeping every feature,
+    the parallax step returns J3's step-one FOE (to 1e-8)."""
+    rng = np.random.default_rng(12)
+    flow, R, truth = _frame(rng, MOUNTS["yawed20rolled"], noise=NOISE_05PX)
+    omega, t1, _ = fs.solve_j3_rates(flow)
+    mu_T, nu_T, _ = translational_flow_estimate(flow.mu, flow.nu, flow.mu_dot, flow.nu_dot,
+                                                omega)
+    t2, info = fit_foe(flow.mu, flow.nu, mu_T, nu_T, keep=None, weight="parallax2")
+    np.testing.assert_allclose(t2, t1, atol=1e-8)
+
+
+def test_j1_gives_rate_sigmas_others_nan():
+    rng = np.random.default_rng(6)
+    flow, R, truth = _frame(rng, MOUNTS["nose"], noise=NOISE_05PX)
+    e1 = fs.solve_frame(flow, R, "j1", SPEED)
+    assert np.all(np.isfinite(e1.sigma_omega)) and np.all(e1.sigma_omega > 0)
+    assert np.all(e1.sigma_omega < 0.05)
+    assert np.all(np.isnan(fs.solve_frame(flow, R, "j3").sigma_omega))
+
+
+# ------------------------------------------------------------------ degenerate frames
+
+@pytest.mark.parametrize("method", fs.METHODS)
+def test_degenerate_frames_statuses(method):
+    rng = np.random.default_rng(7)
+    R = frames.body_from_paper(MOUNTS["nose"])
+    flow, _, truth = _frame(rng, MOUNTS["nose"], n=30)
+    assert fs.solve_frame(flow.subset(np.arange(4)), R, method, SPEED).status == \
+        "too_few_features"
+    empty = fs.solve_frame(flow.subset(np.arange(0)), R, method, SPEED)
+    assert empty.status == "too_few_features" and np.all(np.isnan(empty.omega))
+    # non-finite features are dropped before counting
+    bad = flow.subset(np.arange(6))
+    bad.mu_dot[[0, 1]] = np.nan
+    assert fs.solve_frame(bad, R, method, SPEED).status == "too_few_features"
+    # zero translation: the rates are found, the FOE is not
+    still, _, tr = _frame(rng, MOUNTS["nose"], n=30, speed=0.0)
+    est = fs.solve_frame(still, R, method, SPEED)
+    assert est.status == "no_parallax" and np.isnan(est.alpha) and np.isnan(est.beta)
+    np.testing.assert_allclose(est.omega, tr["omega_body"], atol=1e-8)
+    # all features on one image line
+    mu = np.linspace(-0.3, 0.3, 20)
+    nu = 0.4 * mu - 0.1
+    md, nd = fm.optical_flow(mu, nu, truth["omega_cam"], truth["V_cam"], np.full(20, 200.0))
+    line = FrameFlow(0, 0.0, np.arange(20), mu, nu, md, nd)
+    assert fs.solve_frame(line, R, method, SPEED).status == "collinear_features"
+    if method != "j3":
+        est = fs.solve_frame(flow, R, method)
+        assert est.status == "no_trim_speed" and np.all(np.isnan(est.omega))
+
+
+def test_bad_input():
+    rng = np.random.default_rng(8)
+    flow, R, _ = _frame(rng, MOUNTS["nose"], n=10)
+    with pytest.raises(ValueError, match="method must be one of"):
+        fs.solve_frame(flow, R, "j4")
+    with pytest.raises(ValueError, match="rotation"):
+        fs.solve_frame(flow, 2 * R, "j3")
+    with pytest.raises(ValueError, match="trim_speed_m_s"):
+        fs.solve_frame(flow, R, "j2", trim_speed_m_s=-1.0)
+    with pytest.raises(TypeError, match="unknown option"):
+        fs.solve_frame(flow, R, "j3", keep_fraction=0.5)
+    with pytest.raises(TypeError, match="FrameFlow"):
+        fs.solve_frame({"mu": flow.mu}, R, "j3")
+
+
+# ------------------------------------------------------------------ Jacobians
+
+def test_gram_form_equals_residual_form_with_its_jacobians():
+    """The Gram-matrix normal equations (cost, J^T r, J^T J) used in J2/J3 match the residuals
+    and their Jacobians from GTSAM's numerical derivative, for both parametrisations."""
+    rng = np.random.default_rng(9)
+    flow, R, truth = _frame(rng, MOUNTS["yawed20rolled"], n=25, noise=NOISE_05PX)
+    mu, nu, md, nd = flow.mu, flow.nu, flow.mu_dot, flow.nu_dot
+    S = fs.foe_gram(mu, nu, md, nd)
+    for direction in (fs._plane_direction, fs._wind_direction(R, SPEED)):
+        x = np.r_[truth["omega_cam"] + 0.01, 0.2, -0.1]
+
+        def r(xx):
+            return foe_residual(mu, nu, md, nd, xx[:3], direction(xx[3:], False)[0])
+
+        J = numericalDerivative11(r, x)
+        cost, g, H = fs._gram_normal(S, x, True, direction)
+        np.testing.assert_allclose(cost, r(x) @ r(x), rtol=1e-10)
+        np.testing.assert_allclose(g, J.T @ r(x), rtol=1e-6, atol=1e-8 * np.abs(g).max())
+        np.testing.assert_allclose(H, J.T @ J, rtol=1e-6, atol=1e-8 * np.abs(H).max())
+
+
+@pytest.mark.parametrize("whiten", [False, True])
+def test_solver_residual_jacobians(whiten):
+    """The residual functions LM runs on (J3: FOE plane; J2: unwhitened, J1: whitened, over
+    wind angles) against GTSAM's numerical derivative."""
+    rng = np.random.default_rng(11)
+    flow, R, truth = _frame(rng, MOUNTS["pitched25"], n=15, noise=NOISE_05PX)
+    args = (flow.mu, flow.nu, flow.mu_dot, flow.nu_dot)
+    for direction, x in ((fs._plane_direction, np.r_[truth["omega_cam"], 0.3, -0.2]),
+                         (fs._wind_direction(R, 2.0), np.r_[truth["omega_cam"], 0.1, -0.2])):
+        residual = fs._residual_function(*args, direction, whiten=whiten)
+        np.testing.assert_allclose(residual(x, True)[1],
+                                   numericalDerivative11(lambda xx: residual(xx, False)[0], x),
+                                   atol=1e-7)
+
+
+def test_wind_direction_jacobian():
+    R = frames.body_from_paper(MOUNTS["pitched25"])
+    direction = fs._wind_direction(R, 3.0)
+    p = np.array([0.2, -0.3])
+    np.testing.assert_allclose(direction(p, True)[1],
+                               numericalDerivative11(lambda q: direction(q, False)[0], p),
+                               atol=1e-8)
+
+
+def test_levenberg_marquardt_on_a_known_fit():
+    """The small LM: an exponential fit from a poor start reaches the exact parameters (1e-10);
+    with too few iterations it says it did not converge."""
+    t = np.linspace(0.0, 2.0, 30)
+    y = 2.0 * np.exp(-1.3 * t) + 0.5
+
+    def residual(x, jac):
+        e = np.exp(-x[1] * t)
+        r = x[0] * e + x[2] - y
+        return r, (np.column_stack([e, -x[0] * t * e, np.ones_like(t)]) if jac else None)
+
+    res = levenberg_marquardt(residual, [0.1, 5.0, 0.0])
+    assert res.converged and res.cost < 1e-20
+    np.testing.assert_allclose(res.x, [2.0, 1.3, 0.5], atol=1e-10)
+    assert not levenberg_marquardt(residual, [0.1, 5.0, 0.0], max_iter=2).converged
+
+
+# ------------------------------------------------------------------ logs end to end
+
+def test_solve_log_on_a_synthetic_log():
+    """A synthetic log (pitched-down 25 deg camera, no pixel noise): every method recovers the
+    truth to what central-difference flow allows at interior frames (3e-3 rad/s, 0.2 deg;
+    measured: 1.4e-3 rad/s, 0.1 deg)."""
+    log = make_synthetic_log(n_frames=5, n_points=120, seed=3,
+                             R_body_camera=camera_mount(pitch_down_rad=np.deg2rad(25.0)))
+    flows = log_flows(log)
+    truth = log.truth
+    for method in fs.METHODS:
+        est = fs.solve_log(flows, log.camera, method, max_features=80)
+        assert len(est) == len(flows)
+        for e in est[1:-1]:  # end frames have one-sided differences
+            k = int(np.argmin(np.abs(truth["t_s"] - e.t_s)))
+            assert e.status == "ok" and e.n_features == 80
+            np.testing.assert_allclose(
+                e.omega, [truth["p_rad_s"][k], truth["q_rad_s"][k], truth["r_rad_s"][k]],
+                atol=3e-3)
+            assert abs(e.alpha - truth["alpha_rad"][k]) < np.deg2rad(0.2)
+            assert abs(e.beta - truth["beta_rad"][k]) < np.deg2rad(0.2)
+    with pytest.raises(ValueError, match="method"):
+        fs.solve_log(flows, log.camera, "j5")
+
+
+def test_solve_log_without_trim_speed():
+    cam = CameraModel.from_fov()
+    rng = np.random.default_rng(10)
+    flows = [_frame(rng, cam.R_body_camera)[0] for _ in range(2)]
+    assert [e.status for e in fs.solve_log(flows, cam, "j2")] == ["no_trim_speed"] * 2
+    assert [e.status for e in fs.solve_log(flows, cam, "j3")] == ["ok"] * 2

@@ -1,0 +1,143 @@
+"""A small dense Levenberg-Marquardt for problems with a few unknowns (numpy only).
+
+The core works on the normal equations: the caller returns the cost ``sum r^2``, the gradient
+half ``g = J^T r`` and the Gauss-Newton matrix ``H = J^T J``. That lets a caller who has reduced
+its data to a small Gram matrix (the per-frame FOE solvers do) run every iteration at a cost
+independent of the number of features. :func:`levenberg_marquardt` wraps the usual residual +
+Jacobian form.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class LMResult:
+    """Outcome of a Levenberg-Marquardt run.
+
+    Attributes
+    ----------
+    x : array, shape (n,)
+        Final unknowns.
+    cost : float
+        ``sum r^2`` at ``x``.
+    H : array, shape (n, n)
+        ``J^T J`` at ``x`` (Gauss-Newton information, unscaled).
+    g : array, shape (n,)
+        ``J^T r`` at ``x``.
+    n_iter : int
+        Iterations (Jacobian evaluations).
+    converged : bool
+        A tolerance was met (False: the iteration limit was reached).
+    reason : str
+        Which test stopped the run.
+    """
+
+    x: np.ndarray
+    cost: float
+    H: np.ndarray
+    g: np.ndarray
+    n_iter: int
+    converged: bool
+    reason: str
+
+
+def _gradient_small(cost, g, H, gtol):
+    """MINPACK-style test: every Jacobian column nearly orthogonal to the residual."""
+    if cost <= 0.0:
+        return True
+    scale = np.sqrt(np.maximum(np.diag(H), 1e-300) * cost)
+    return bool(np.max(np.abs(g) / scale) <= gtol)
+
+
+def levenberg_marquardt_normal(normal, x0, *, max_iter=100, gtol=1e-10, xtol=1e-12,
+                               ftol=1e-14, lambda0=1e-4, max_lambda=1e12):
+    """Minimise ``sum r(x)^2`` given its normal equations.
+
+    Parameters
+    ----------
+    normal : callable
+        ``normal(x, jac) -> (cost, g, H)`` with ``cost = sum r^2``, ``g = J^T r`` (shape (n,)) and
+        ``H = J^T J`` (shape (n, n)); when ``jac`` is False only ``cost`` is used (``g``, ``H`` may
+        be None). A non-finite cost marks ``x`` as infeasible (the step is rejected).
+    x0 : array, shape (n,)
+        Starting point.
+    max_iter : int
+        Limit on accepted-or-rejected iterations.
+    gtol : float
+        Stop when ``max_j |g_j| / sqrt(H_jj * cost) <= gtol`` (cosine of residual and column j).
+    xtol : float
+        Stop when an accepted step satisfies ``|dx| <= xtol * (|x| + xtol)``.
+    ftol : float
+        Stop when the undamped Gauss-Newton step predicts a decrease below ``ftol * cost``:
+        nothing is left to gain at machine precision (``reason`` ``"ftol"``).
+    lambda0, max_lambda : float
+        Initial and largest damping (relative to ``diag(H)``). Reaching ``max_lambda`` means no
+        step reduces the cost: the run stops, not converged (``reason`` ``"no_decrease"``).
+
+    Returns
+    -------
+    LMResult
+    """
+    x = np.array(x0, dtype=float)
+    cost, g, H = normal(x, True)
+    if not np.isfinite(cost):
+        return LMResult(x, float(cost), H, g, 0, False, "infeasible_start")
+    lam = lambda0
+    for it in range(1, max_iter + 1):
+        if _gradient_small(cost, g, H, gtol):
+            return LMResult(x, cost, H, g, it - 1, True, "gtol")
+        d = np.maximum(np.diag(H), 1e-12 * max(np.max(np.diag(H)), 1e-300))
+        try:
+            dx_gn = np.linalg.solve(H, -g)
+            # cost(x + dx) ~ cost + 2 g.dx + dx' H dx for the Gauss-Newton model
+            predicted = -(2.0 * g @ dx_gn + dx_gn @ H @ dx_gn)
+            if np.isfinite(predicted) and predicted <= ftol * cost:
+                return LMResult(x, cost, H, g, it - 1, True, "ftol")
+        except np.linalg.LinAlgError:
+            pass
+        while True:
+            try:
+                dx = np.linalg.solve(H + lam * np.diag(d), -g)
+            except np.linalg.LinAlgError:
+                dx = None
+            if dx is not None and np.all(np.isfinite(dx)):
+                x_new = x + dx
+                cost_new = normal(x_new, False)[0]
+                if np.isfinite(cost_new) and cost_new <= cost:
+                    break
+            lam *= 10.0
+            if lam > max_lambda:
+                return LMResult(x, cost, H, g, it, False, "no_decrease")
+        small_step = np.linalg.norm(dx) <= xtol * (np.linalg.norm(x) + xtol)
+        x = x_new
+        cost, g, H = normal(x, True)
+        lam = max(lam * 0.1, 1e-12)
+        if small_step:
+            return LMResult(x, cost, H, g, it, True, "xtol")
+    return LMResult(x, cost, H, g, max_iter, False, "max_iter")
+
+
+def levenberg_marquardt(residual, x0, **kwargs):
+    """Minimise ``sum r(x)^2`` given residuals and their Jacobian.
+
+    Parameters
+    ----------
+    residual : callable
+        ``residual(x, jac) -> (r, J)``, ``r`` shape (m,), ``J`` shape (m, n) (None if not ``jac``).
+    x0 : array, shape (n,)
+    **kwargs
+        Passed to :func:`levenberg_marquardt_normal`.
+
+    Returns
+    -------
+    LMResult
+    """
+    def normal(x, jac):
+        r, J = residual(x, jac)
+        cost = float(r @ r)
+        if not jac:
+            return cost, None, None
+        return cost, J.T @ r, J.T @ J
+
+    return levenberg_marquardt_normal(normal, x0, **kwargs)
