@@ -1,0 +1,372 @@
+"""Import a EuRoC MAV / ASL-format recording as a vgraph log.
+
+A recording holds ``mav0/cam0/`` (``data.csv``: ``#timestamp [ns],filename``; ``data/`` with the
+images; ``sensor.yaml``: intrinsics, distortion, ``T_BS``, ``resolution``, ``rate_hz``) and
+``mav0/imu0/`` (``data.csv``: timestamp, gyro ``w_RS_S_x,y,z`` in rad/s, accelerometer in m/s^2;
+optional ``sensor.yaml`` with the IMU's own ``T_BS``). Its ``sensor.yaml`` files start with
+OpenCV's ``%YAML:1.0`` directive, which PyYAML rejects; that line (and a ``---`` after it) is
+skipped before parsing.
+
+The log written: ``camera.yaml``, ``frames/`` (the images, copied or linked, renumbered
+``000000.png, ...``) with ``frames.csv`` (``frame,t_s,file``), and ``truth.csv`` with
+``t_s,p_rad_s,q_rad_s,r_rad_s`` only: the gyro resampled to the frame times. EuRoC has no air
+data, so there are no ``alpha_rad``/``beta_rad`` columns. ``t_s`` counts seconds from the first
+frame kept; frames outside the gyro's time span are dropped. Run ``vgraph track`` (or
+:func:`vgraph.tracker.track_log`) on the result to get ``tracks.csv``.
+
+Axes. vgraph's body frame is the aircraft's (x nose, y right wing, z down); a EuRoC rig has no
+nose. Here the *body frame is EuRoC's body frame B*, which in EuRoC is the IMU's sensor frame
+(``imu0`` ``T_BS`` is the identity; on the VI-sensor its axes are roughly x up, y right, z
+forward along the camera). The import does not re-orient it:
+
+* ``R_body_camera`` = rotation part of cam0's ``T_BS`` (``T_BS`` maps camera coordinates to body
+  coordinates, so its rotation's columns are the camera's OpenCV x, y, z axes in B: exactly
+  vgraph's convention). cam0's translation (a few cm) is ignored: the flow model puts the camera
+  at the centre of gravity.
+* ``p_rad_s, q_rad_s, r_rad_s`` = the gyro rate about B's x, y, z, i.e. ``R_BS(imu) @ w_RS_S``
+  (the raw gyro when the IMU's ``T_BS`` is the identity or absent).
+
+Every estimator works in the camera frame (``omega_cam = R_body_paper.T @ omega_body``) and
+reports body rates through the same ``R_body_camera``, so its estimates are comparable with this
+truth component by component, though "roll/pitch/yaw" here mean rates about B's axes.
+"""
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from datasets.camera import CameraModel
+from datasets.flightlog import LogFormatError, write_camera, write_truth
+from datasets.render import write_frames
+from factors import frames as axes
+
+@dataclass
+class EurocImport:
+    """What :func:`import_euroc` wrote.
+
+    Attributes
+    ----------
+    camera : CameraModel
+    frames : table
+        ``frame``, ``t_s``, ``file`` (relative to the log directory).
+    truth : table
+        ``t_s, p_rad_s, q_rad_s, r_rad_s``, body (EuRoC B) axes, rad/s.
+    n_dropped : int
+        Frames left out because the gyro does not cover their time.
+    """
+
+    camera: CameraModel
+    frames: dict
+    truth: dict
+    n_dropped: int
+
+
+def _err(path, problem):
+    return LogFormatError(f"{path}: {problem}")
+
+
+def read_sensor_yaml(path):
+    """Parse a EuRoC ``sensor.yaml`` (with or without the ``%YAML:1.0`` header).
+
+    Returns
+    -------
+    dict
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise _err(path, "no such file")
+    lines = path.read_text().splitlines()
+    # OpenCV writes '%YAML:1.0', which is no valid YAML directive; drop it and a '---' after it.
+    while lines and (lines[0].strip().startswith("%YAML") or not lines[0].strip()):
+        lines.pop(0)
+    if lines and lines[0].strip() == "---":
+        lines.pop(0)
+    try:
+        data = yaml.safe_load("\n".join(lines))
+    except yaml.YAMLError as exc:
+        raise _err(path, f"not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise _err(path, "expected a mapping of keys to values")
+    return data
+
+
+def _numbers(path, data, key, n):
+    """``data[key]`` as a float array of length ``n``."""
+    if key not in data:
+        raise _err(path, f"missing key {key!r}")
+    v = data[key]
+    try:
+        a = np.asarray(v, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise _err(path, f"{key} must be a list of {n} numbers, got {v!r}") from None
+    if a.size != n or not np.all(np.isfinite(a)):
+        raise _err(path, f"{key} must be a list of {n} finite numbers, got {v!r}")
+    return a
+
+
+def _transform(path, data, key="T_BS"):
+    """4x4 matrix from EuRoC's ``{rows: 4, cols: 4, data: [...]}`` form."""
+    if key not in data:
+        raise _err(path, f"missing key {key!r}")
+    block = data[key]
+    if not isinstance(block, dict) or "data" not in block:
+        raise _err(path, f"{key} must have rows, cols and data")
+    if int(block.get("rows", 4)) != 4 or int(block.get("cols", 4)) != 4:
+        raise _err(path, f"{key} must be 4 x 4, got {block.get('rows')} x {block.get('cols')}")
+    T = _numbers(path, block, "data", 16).reshape(4, 4)
+    return T
+
+
+def _rotation_of(path, T, key="T_BS"):
+    """Nearest rotation to the 3x3 block of ``T`` (EuRoC prints ~10 digits)."""
+    R = T[:3, :3]
+    if not axes.is_rotation(R, tol=1e-3):
+        raise _err(path, f"{key} rotation part is not a rotation matrix: {R.tolist()}")
+    U, _, Vt = np.linalg.svd(R)
+    return U @ Vt
+
+
+def read_euroc_camera(path):
+    """Camera model from a EuRoC camera ``sensor.yaml``.
+
+    Parameters
+    ----------
+    path : path
+        ``mav0/cam0/sensor.yaml``.
+
+    Returns
+    -------
+    CameraModel
+        Pinhole, OpenCV distortion ``k1 k2 p1 p2 0``, ``R_body_camera`` = rotation of ``T_BS``.
+
+    Raises
+    ------
+    LogFormatError
+        Missing keys, a camera model other than pinhole, a distortion model other than
+        radial-tangential, bad numbers.
+    """
+    path = Path(path)
+    data = read_sensor_yaml(path)
+    model = str(data.get("camera_model", "pinhole")).strip().lower()
+    if model != "pinhole":
+        raise _err(path, f"camera_model {model!r} is not supported (only pinhole)")
+    dist_model = str(data.get("distortion_model", "radial-tangential")).strip().lower()
+    if dist_model not in ("radial-tangential", "radtan", "plumb_bob"):
+        raise _err(path, f"distortion_model {dist_model!r} is not supported "
+                         "(only radial-tangential, OpenCV's k1 k2 p1 p2)")
+    fu, fv, cu, cv = _numbers(path, data, "intrinsics", 4)
+    k = _numbers(path, data, "distortion_coefficients", 4)
+    w, h = _numbers(path, data, "resolution", 2)
+    if w != int(w) or h != int(h) or w < 1 or h < 1:
+        raise _err(path, f"resolution must be two positive integers, got {data['resolution']!r}")
+    if fu <= 0 or fv <= 0:
+        raise _err(path, f"focal lengths must be positive, got {fu}, {fv}")
+    R = _rotation_of(path, _transform(path, data))
+    return CameraModel(width=int(w), height=int(h), fx=float(fu), fy=float(fv), cx=float(cu),
+                       cy=float(cv), R_body_camera=R, distortion=np.array([*k, 0.0]))
+
+
+def _read_rows(path, n_columns):
+    """Rows of a EuRoC CSV: comment header ``#...``, then comma-separated fields.
+
+    Returns
+    -------
+    list of (line number, list of str)
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise _err(path, "no such file")
+    rows = []
+    for n, line in enumerate(path.read_text().splitlines(), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = [p.strip() for p in s.split(",")]
+        if len(parts) < n_columns:
+            raise _err(path, f"line {n}: expected {n_columns} fields, got {len(parts)}")
+        rows.append((n, parts))
+    if not rows:
+        raise _err(path, "no data rows")
+    return rows
+
+
+def _timestamps(path, rows):
+    """Integer nanosecond timestamps, strictly increasing."""
+    try:
+        ts = np.array([int(p[0]) for _, p in rows], dtype=np.int64)
+    except ValueError:
+        bad = next(n for n, p in rows if not p[0].lstrip("-").isdigit())
+        raise _err(path, f"line {bad}: timestamp must be an integer (ns)") from None
+    d = np.diff(ts)
+    if np.any(d <= 0):
+        i = int(np.argmax(d <= 0)) + 1
+        raise _err(path, f"line {rows[i][0]}: timestamps must be strictly increasing "
+                         f"({ts[i]} after {ts[i - 1]})")
+    return ts
+
+
+def read_euroc_images(cam_dir):
+    """Frame timestamps and image paths of ``mav0/camN``.
+
+    Returns
+    -------
+    t_ns : array, shape (F,), int64
+    paths : list of Path
+    """
+    cam_dir = Path(cam_dir)
+    csv = cam_dir / "data.csv"
+    rows = _read_rows(csv, 2)
+    ts = _timestamps(csv, rows)
+    paths = [cam_dir / "data" / p[1] for _, p in rows]
+    missing = [(n, p) for (n, _), p in zip(rows, paths) if not p.is_file()]
+    if missing:
+        n, p = missing[0]
+        raise _err(csv, f"line {n}: image {p} is missing ({len(missing)} missing in all)")
+    return ts, paths
+
+
+def read_euroc_gyro(imu_dir):
+    """Gyro samples of ``mav0/imuN`` in EuRoC's body frame B.
+
+    Returns
+    -------
+    t_ns : array, shape (N,), int64
+    omega : array, shape (N, 3)
+        ``R_BS @ w_RS_S``, rad/s (``R_BS`` from the IMU's ``sensor.yaml``, identity if absent).
+    """
+    imu_dir = Path(imu_dir)
+    csv = imu_dir / "data.csv"
+    rows = _read_rows(csv, 4)
+    ts = _timestamps(csv, rows)
+    try:
+        w = np.array([[float(x) for x in p[1:4]] for _, p in rows])
+    except ValueError:
+        raise _err(csv, "gyro columns 2-4 must be numbers (rad/s)") from None
+    bad = ~np.all(np.isfinite(w), axis=1)
+    if bad.any():
+        raise _err(csv, f"line {rows[int(np.argmax(bad))][0]}: non-finite gyro value")
+    yaml_path = imu_dir / "sensor.yaml"
+    if yaml_path.is_file():
+        data = read_sensor_yaml(yaml_path)
+        if "T_BS" in data:
+            w = w @ _rotation_of(yaml_path, _transform(yaml_path, data)).T
+    return ts, w
+
+
+def _window_mean(t, ts, w, half):
+    """Mean over ``[t - half, t + half]`` of the piecewise-linear signal through ``(ts, w)``.
+
+    ``t`` (F,), ``ts`` (N,), ``w`` (N, 3); windows must lie inside ``[ts[0], ts[-1]]``.
+    """
+    dt = np.diff(ts)
+    cum = np.concatenate([np.zeros((1, w.shape[1])),
+                          np.cumsum(0.5 * (w[1:] + w[:-1]) * dt[:, None], axis=0)])
+
+    def integral(x):
+        i = np.clip(np.searchsorted(ts, x, side="right") - 1, 0, len(ts) - 2)
+        s = (x - ts[i])[:, None]
+        slope = (w[i + 1] - w[i]) / dt[i][:, None]
+        return cum[i] + w[i] * s + 0.5 * slope * s * s
+
+    return (integral(t + half) - integral(t - half)) / (2.0 * half)
+
+
+def _find_mav0(path):
+    path = Path(path)
+    for cand in (path / "mav0", path):
+        if (cand / "cam0").is_dir() or (cand / "imu0").is_dir():
+            return cand
+    raise LogFormatError(f"{path}: not a EuRoC recording (no mav0/cam0 or cam0 folder)")
+
+
+def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_window_s=0.0,
+                 progress=False):
+    """Turn a EuRoC / ASL recording into a log directory (without tracks).
+
+    Parameters
+    ----------
+    path : path
+        The recording: a folder holding ``mav0/``, or ``mav0`` itself.
+    out_dir : path
+        Log directory to write (created if needed).
+    camera, imu : str
+        Sensor folders under ``mav0``.
+    link : bool
+        Symlink the images instead of copying them.
+    gyro_window_s : float
+        0: gyro linearly interpolated at each frame time; > 0: its mean over a window of this
+        length centred on the frame time (e.g. one frame period, to match flow measured between
+        frames), s.
+    progress : bool
+        Progress bar on stderr.
+
+    Returns
+    -------
+    EurocImport
+
+    Raises
+    ------
+    LogFormatError
+        Missing or malformed files, images of another size than ``resolution``, no frame inside
+        the gyro's time span.
+    """
+    if not np.isfinite(gyro_window_s) or gyro_window_s < 0:
+        raise ValueError(f"gyro_window_s must be a finite number >= 0, got {gyro_window_s!r}")
+    mav0 = _find_mav0(path)
+    cam_dir, imu_dir = mav0 / camera, mav0 / imu
+    cam = read_euroc_camera(cam_dir / "sensor.yaml")
+    t_img, img_paths = read_euroc_images(cam_dir)
+    t_imu, omega = read_euroc_gyro(imu_dir)
+    if len(t_imu) < 2:
+        raise _err(imu_dir / "data.csv", "need at least two gyro samples")
+
+    # Frames whose (window around the) time the gyro covers; times relative to the first IMU
+    # sample in float seconds (ns integers would lose nothing, floats of ~1e18 ns would).
+    half = 0.5 * gyro_window_s
+    ts_imu = (t_imu - t_imu[0]) * 1e-9
+    ts_img = (t_img - t_imu[0]) * 1e-9
+    keep = (ts_img - half >= ts_imu[0]) & (ts_img + half <= ts_imu[-1])
+    if not keep.any():
+        raise _err(imu_dir / "data.csv", "the gyro does not cover the time of any frame of "
+                                         f"{cam_dir / 'data.csv'}")
+    ts_img, img_paths = ts_img[keep], [p for p, k in zip(img_paths, keep) if k]
+    if half > 0:
+        w = _window_mean(ts_img, ts_imu, omega, half)
+    else:
+        w = np.column_stack([np.interp(ts_img, ts_imu, omega[:, i]) for i in range(3)])
+
+    first = cv2.imread(str(img_paths[0]), cv2.IMREAD_UNCHANGED)
+    if first is None:
+        raise _err(img_paths[0], "cannot read image")
+    if first.shape[:2] != (cam.height, cam.width):
+        raise _err(cam_dir / "sensor.yaml", f"resolution {cam.width} x {cam.height} but "
+                   f"{img_paths[0].name} is {first.shape[1]} x {first.shape[0]}")
+
+    out_dir = Path(out_dir)
+    (out_dir / "frames").mkdir(parents=True, exist_ok=True)
+    files = []
+    it = enumerate(img_paths)
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(it, total=len(img_paths), desc="import", unit="frame")
+    for k, src in it:
+        rel = f"frames/{k:06d}{src.suffix.lower()}"
+        dst = out_dir / rel
+        if dst.is_symlink() or dst.exists():
+            dst.unlink()
+        if link:
+            os.symlink(src.resolve(), dst)
+        else:
+            shutil.copyfile(src, dst)
+        files.append(rel)
+    t_rel = ts_img - ts_img[0]
+    frames = {"frame": np.arange(len(files)), "t_s": t_rel, "file": np.array(files, dtype=object)}
+    truth = {"t_s": t_rel, "p_rad_s": w[:, 0], "q_rad_s": w[:, 1], "r_rad_s": w[:, 2]}
+    write_camera(out_dir / "camera.yaml", cam)
+    write_frames(out_dir / "frames.csv", frames)
+    write_truth(out_dir / "truth.csv", truth)
+    return EurocImport(camera=cam, frames=frames, truth=truth, n_dropped=int((~keep).sum()))

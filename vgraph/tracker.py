@@ -1,0 +1,367 @@
+"""Feature tracks from images: Shi-Tomasi corners followed by pyramidal Lucas-Kanade.
+
+Per frame pair, every live track is followed forward with ``cv2.calcOpticalFlowPyrLK`` (seeded
+with its previous image velocity, so steady fast motion such as a 100 deg/s roll starts near the
+answer) and then backward from where it landed; a track survives only if the backward result
+returns within ``fb_threshold_px`` of its start (forward-backward consistency), LK converged both
+ways, its 15 x 15 patch still looks the same (normalised cross-correlation at least ``min_ncc``:
+the forward-backward check alone passes a feature whose patch was replaced by unrelated texture,
+since the coarse pyramid levels pull both directions to consistent wrong answers), and it stays
+``border_px`` inside the image. Then new corners (``cv2.goodFeaturesToTrack``,
+refined by ``cv2.cornerSubPix``) fill the cells of a ``grid`` over the image that hold fewer than
+their share of ``max_features``, at least ``min_distance_px`` from every live track; shares left
+unused by featureless cells (sky) go to the strongest remaining corners anywhere. Track ids
+count up and are never reused.
+
+The defaults are chosen for the paper's flight (640 x 480 at 30 fps): a 100 deg/s roll about the
+optical axis moves an image corner about 23 px per frame, and 4 pyramid levels (``max_level=3``)
+with a 21 px window follow displacements of several tens of pixels even without the velocity
+prediction.
+"""
+import hashlib
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+#: Columns of the tracks table (as ``datasets.flightlog`` reads and writes them).
+TRACK_COLUMNS = ("frame", "t_s", "track_id", "x_px", "y_px")
+#: Name an existing exact ``tracks.csv`` is moved to before image tracks replace it.
+EXACT_TRACKS_FILE = "tracks_exact.csv"
+#: Record of the tracks.csv this module wrote (its digest and the parameters used).
+PROVENANCE_FILE = "tracks_tracker.txt"
+
+
+def _grey(image, source):
+    """uint8 grey image from an array or a file path."""
+    if isinstance(image, (str, os.PathLike)):
+        img = cv2.imread(os.fspath(image), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise ValueError(f"{image}: cannot read image")
+        source = image
+    else:
+        img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+    if img.ndim != 2:
+        raise ValueError(f"{source}: expected a grey or colour image, got shape {img.shape}")
+    if img.dtype == np.uint16:
+        img = (img >> 8).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        img = np.clip(img, 0, 255).astype(np.uint8)
+    return img
+
+
+def _patches(img, pts, radius):
+    """Bilinear patches of side ``2 radius + 1`` centred on ``pts`` (N, 2): shape (N, S * S)."""
+    offs = np.arange(-radius, radius + 1, dtype=np.float32)
+    n, S = len(pts), len(offs)
+    mapx = np.broadcast_to(pts[:, 0, None, None] + offs[None, None, :], (n, S, S))
+    mapy = np.broadcast_to(pts[:, 1, None, None] + offs[None, :, None], (n, S, S))
+    out = cv2.remap(img.astype(np.float32), np.ascontiguousarray(mapx.reshape(n * S, S)),
+                    np.ascontiguousarray(mapy.reshape(n * S, S)), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(n, S * S)
+
+
+def _patch_ncc(img0, img1, p0, p1, radius=7):
+    """Normalised cross-correlation of the patches at ``p0`` in ``img0`` and ``p1`` in ``img1``.
+
+    Returns shape (N,), in [-1, 1]; 0 where either patch is flat.
+    """
+    a = _patches(img0, p0.astype(np.float32), radius)
+    b = _patches(img1, p1.astype(np.float32), radius)
+    a -= a.mean(axis=1, keepdims=True)
+    b -= b.mean(axis=1, keepdims=True)
+    den = np.sqrt(np.sum(a * a, axis=1) * np.sum(b * b, axis=1))
+    return np.where(den > 1e-6, np.sum(a * b, axis=1) / np.maximum(den, 1e-6), 0.0)
+
+
+class FeatureTracker:
+    """Incremental KLT tracker; feed frames in order with :meth:`step`.
+
+    Parameters
+    ----------
+    max_features : int
+        Live tracks aimed for per frame.
+    quality_level : float
+        Shi-Tomasi threshold relative to the frame's strongest corner.
+    min_distance_px : float
+        Least spacing of new corners from each other and from live tracks, px.
+    grid : (int, int)
+        Cells across and down; each cell gets about ``max_features / (nx * ny)`` tracks, which
+        spreads features over the image instead of piling them onto the richest texture.
+    win_size_px : int
+        LK window side, px (odd).
+    max_level : int
+        Pyramid levels above the full image.
+    fb_threshold_px : float
+        Largest forward-backward round-trip error kept, px.
+    border_px : float
+        Tracks closer than this to the image edge are dropped, px.
+    subpix : bool
+        Refine new corners with ``cv2.cornerSubPix``.
+    predict : bool
+        Seed LK with each track's last image displacement (constant velocity).
+    min_ncc : float
+        Least normalised cross-correlation between a track's 15 x 15 patches in consecutive
+        frames.
+    """
+
+    def __init__(self, max_features=300, quality_level=0.01, min_distance_px=10.0, grid=(8, 6),
+                 win_size_px=21, max_level=3, fb_threshold_px=0.5, border_px=4.0, subpix=True,
+                 predict=True, min_ncc=0.9):
+        if int(max_features) < 1:
+            raise ValueError(f"max_features must be a positive integer, got {max_features!r}")
+        if not 0 < quality_level < 1:
+            raise ValueError(f"quality_level must be in (0, 1), got {quality_level!r}")
+        if int(win_size_px) < 3 or int(max_level) < 0 or fb_threshold_px <= 0:
+            raise ValueError("need win_size_px >= 3, max_level >= 0 and fb_threshold_px > 0")
+        if len(grid) != 2 or min(grid) < 1:
+            raise ValueError(f"grid must be two positive integers, got {grid!r}")
+        self.max_features = int(max_features)
+        self.quality_level = float(quality_level)
+        self.min_distance_px = float(min_distance_px)
+        self.grid = (int(grid[0]), int(grid[1]))
+        self.win_size = (int(win_size_px), int(win_size_px))
+        self.max_level = int(max_level)
+        self.fb_threshold_px = float(fb_threshold_px)
+        self.border_px = float(border_px)
+        self.subpix = bool(subpix)
+        self.predict = bool(predict)
+        self.min_ncc = float(min_ncc)
+        self._criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
+        self._prev = None
+        self._pts = np.zeros((0, 2), np.float32)       # live positions in the previous frame
+        self._vel = np.zeros((0, 2), np.float32)       # last displacement per frame, px
+        self._ids = np.zeros(0, np.int64)
+        self._next_id = 0
+
+    def params(self):
+        """The settings, as a dict (for provenance records)."""
+        return {"max_features": self.max_features, "quality_level": self.quality_level,
+                "min_distance_px": self.min_distance_px, "grid": list(self.grid),
+                "win_size_px": self.win_size[0], "max_level": self.max_level,
+                "fb_threshold_px": self.fb_threshold_px, "border_px": self.border_px,
+                "subpix": self.subpix, "predict": self.predict, "min_ncc": self.min_ncc}
+
+    def step(self, image):
+        """Track into a new frame and top up the features.
+
+        Parameters
+        ----------
+        image : array, shape (H, W) or (H, W, 3) BGR, or an image file path
+
+        Returns
+        -------
+        track_id : array, shape (N,), int
+        xy : array, shape (N, 2)
+            Positions in this frame, OpenCV pixels (x right, y down).
+        """
+        img = _grey(image, "image")
+        if self._prev is not None and img.shape != self._prev.shape:
+            raise ValueError(f"frame size changed from {self._prev.shape} to {img.shape}")
+        if self._prev is not None and len(self._pts):
+            self._follow(self._prev, img)
+        self._detect(img)
+        self._prev = img
+        return self._ids.copy(), self._pts.astype(float)
+
+    def _inside(self, pts, shape):
+        h, w = shape
+        b = self.border_px
+        return ((pts[:, 0] >= b) & (pts[:, 0] <= w - 1 - b)
+                & (pts[:, 1] >= b) & (pts[:, 1] <= h - 1 - b))
+
+    def _follow(self, prev, img):
+        p0 = self._pts.reshape(-1, 1, 2)
+        lk = dict(winSize=self.win_size, maxLevel=self.max_level, criteria=self._criteria)
+        if self.predict:
+            guess = (self._pts + self._vel).reshape(-1, 1, 2).astype(np.float32)
+            p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, img, p0, guess.copy(),
+                                                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
+        else:
+            p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, img, p0, None, **lk)
+        p0r, st2, _ = cv2.calcOpticalFlowPyrLK(img, prev, p1, p0.copy(),
+                                               flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
+        p1 = p1.reshape(-1, 2)
+        fb = np.linalg.norm(p0r.reshape(-1, 2) - self._pts, axis=1)
+        keep = ((st1.ravel() == 1) & (st2.ravel() == 1) & (fb < self.fb_threshold_px)
+                & np.all(np.isfinite(p1), axis=1) & self._inside(p1, img.shape))
+        if np.any(keep):
+            ncc = _patch_ncc(prev, img, self._pts[keep], p1[keep])
+            keep[np.flatnonzero(keep)[ncc < self.min_ncc]] = False
+        self._vel = (p1 - self._pts)[keep].astype(np.float32)
+        self._pts = p1[keep].astype(np.float32)
+        self._ids = self._ids[keep]
+
+    def _detect(self, img):
+        h, w = img.shape
+        nx, ny = self.grid
+        quota = int(np.ceil(self.max_features / (nx * ny)))
+        need = self.max_features - len(self._pts)
+        if need <= 0:
+            return
+        mask = np.full(img.shape, 255, np.uint8)
+        b = int(np.ceil(self.border_px))
+        mask[:b, :] = 0
+        mask[h - b:, :] = 0
+        mask[:, :b] = 0
+        mask[:, w - b:] = 0
+        r = max(int(round(self.min_distance_px)), 1)
+        for x, y in self._pts:
+            cv2.circle(mask, (int(round(x)), int(round(y))), r, 0, -1)
+        corners = cv2.goodFeaturesToTrack(img, maxCorners=4 * self.max_features,
+                                          qualityLevel=self.quality_level,
+                                          minDistance=self.min_distance_px, mask=mask,
+                                          blockSize=7)
+        if corners is None:
+            return
+        corners = corners.reshape(-1, 2)
+        # Strongest first within each cell, up to the cell's quota minus its live tracks.
+        def cell(p):
+            cx = np.clip((p[:, 0] * nx / w).astype(int), 0, nx - 1)
+            cy = np.clip((p[:, 1] * ny / h).astype(int), 0, ny - 1)
+            return cy * nx + cx
+        free = quota - np.bincount(cell(self._pts), minlength=nx * ny) if len(self._pts) else \
+            np.full(nx * ny, quota)
+        chosen = []
+        for k, c in enumerate(cell(corners)):
+            if free[c] > 0:
+                chosen.append(k)
+                free[c] -= 1
+                if len(chosen) == need:
+                    break
+        # Quota left unused by featureless cells (sky) goes to the strongest remaining corners.
+        if len(chosen) < need:
+            rest = np.setdiff1d(np.arange(len(corners)), chosen)[:need - len(chosen)]
+            chosen = sorted(chosen + rest.tolist())
+        if not chosen:
+            return
+        new = corners[chosen].astype(np.float32)
+        if self.subpix:
+            new = cv2.cornerSubPix(img, new.reshape(-1, 1, 2), (5, 5), (-1, -1),
+                                   (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01))
+            new = new.reshape(-1, 2)
+            new = new[self._inside(new, img.shape)]
+        n = len(new)
+        self._pts = np.vstack([self._pts, new]).astype(np.float32)
+        self._vel = np.vstack([self._vel, np.zeros((n, 2), np.float32)])
+        self._ids = np.concatenate([self._ids, self._next_id + np.arange(n)])
+        self._next_id += n
+
+
+def track_frames(frames, times, max_features=300, progress=False, min_length=2, **options):
+    """Track features through a sequence of images.
+
+    Parameters
+    ----------
+    frames : sequence of arrays (H, W) / (H, W, 3) or of image file paths
+    times : array, shape (F,)
+        Frame times, s, strictly increasing.
+    max_features : int
+        Live tracks aimed for per frame.
+    progress : bool
+        Progress bar on stderr.
+    min_length : int
+        Tracks seen in fewer frames are dropped from the result (a single sighting gives no flow).
+    **options
+        Passed to :class:`FeatureTracker`.
+
+    Returns
+    -------
+    tracks : table
+        ``frame`` (int, index into ``frames``), ``t_s``, ``track_id`` (int), ``x_px``, ``y_px``
+        (OpenCV pixels, distorted as in the images), sorted by frame then track id.
+    """
+    times = np.asarray(times, dtype=float).ravel()
+    if len(times) != len(frames):
+        raise ValueError(f"{len(frames)} frames but {len(times)} times")
+    if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+        raise ValueError("frame times must be finite and strictly increasing")
+    tracker = FeatureTracker(max_features=max_features, **options)
+    out_frame, out_id, out_xy = [], [], []
+    it = range(len(frames))
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(it, desc="track", unit="frame")
+    for k in it:
+        ids, xy = tracker.step(_grey(frames[k], f"frame {k}"))
+        out_frame.append(np.full(len(ids), k, dtype=np.int64))
+        out_id.append(ids)
+        out_xy.append(xy)
+    frame = np.concatenate(out_frame) if out_frame else np.zeros(0, np.int64)
+    track_id = np.concatenate(out_id) if out_id else np.zeros(0, np.int64)
+    xy = np.vstack(out_xy) if out_xy else np.zeros((0, 2))
+    if len(track_id):
+        counts = np.bincount(track_id)
+        keep = counts[track_id] >= min_length
+        frame, track_id, xy = frame[keep], track_id[keep], xy[keep]
+    order = np.lexsort((track_id, frame))
+    frame, track_id, xy = frame[order], track_id[order], xy[order]
+    return {"frame": frame, "t_s": times[frame], "track_id": track_id,
+            "x_px": xy[:, 0].astype(float), "y_px": xy[:, 1].astype(float)}
+
+
+def _digest(path):
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _written_by_tracker(log_dir, tracks_path):
+    """True if ``tracks.csv`` is the very file this module last wrote into the log."""
+    record = log_dir / PROVENANCE_FILE
+    if not record.is_file():
+        return False
+    lines = record.read_text().splitlines()
+    return bool(lines) and lines[0].strip() == f"sha256 {_digest(tracks_path)}"
+
+
+def track_log(log_dir, max_features=300, progress=False, **options):
+    """Track a log's ``frames/`` (listed in ``frames.csv``) into its ``tracks.csv``.
+
+    An existing ``tracks.csv`` that this function did not write (the simulator's exact tracks)
+    is first moved to ``tracks_exact.csv``; if that name is taken by a different file the
+    function refuses rather than lose either. A ``tracks.csv`` it wrote itself (recognised by
+    the digest in ``tracks_tracker.txt``) is simply replaced.
+
+    Parameters
+    ----------
+    log_dir : path
+    max_features : int
+    progress : bool
+    **options
+        Passed to :class:`FeatureTracker`.
+
+    Returns
+    -------
+    tracks : table, as written
+    """
+    from datasets.flightlog import LogFormatError, write_tracks
+    from datasets.render import read_frames
+
+    log_dir = Path(log_dir)
+    frames = read_frames(log_dir / "frames.csv")
+    paths = [log_dir / f for f in frames["file"]]
+    missing = [p for p in paths if not p.is_file()]
+    if missing:
+        raise LogFormatError(f"{missing[0]}: frame listed in {log_dir / 'frames.csv'} is missing "
+                             f"({len(missing)} missing in all)")
+    tracks_path = log_dir / "tracks.csv"
+    exact_path = log_dir / EXACT_TRACKS_FILE
+    if tracks_path.exists() and not _written_by_tracker(log_dir, tracks_path):
+        if exact_path.exists() and _digest(exact_path) != _digest(tracks_path):
+            raise FileExistsError(
+                f"{tracks_path} was not written by the tracker and {exact_path} already holds "
+                "different tracks; move one of them away before tracking")
+        os.replace(tracks_path, exact_path)
+    tracker = FeatureTracker(max_features=max_features, **options)   # validates options early
+    tracks = track_frames(paths, frames["t_s"], max_features=max_features, progress=progress,
+                          **options)
+    tracks["frame"] = frames["frame"][tracks["frame"]]
+    write_tracks(tracks_path, tracks)
+    params = tracker.params()
+    (log_dir / PROVENANCE_FILE).write_text(
+        f"sha256 {_digest(tracks_path)}\n"
+        + "".join(f"{k} {v}\n" for k, v in params.items()))
+    return tracks
