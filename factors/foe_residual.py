@@ -74,8 +74,9 @@ def foe_residual(mu, nu, mu_dot, nu_dot, omega, t, H=None, whiten=False):
             H[0] = -A[:, 0, :] * g2[:, None] + A[:, 1, :] * g1[:, None]
             H[1] = np.column_stack([b, -a, a * nu - b * mu])
         return e
-    s2 = g1 * g1 + g2 * g2
-    s = np.sqrt(s2)
+    # e / s is bounded by the translational flow (e vanishes with g); the floor only keeps a
+    # feature exactly on the FOE from dividing 0 by 0.
+    s = np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-300)
     ew = e / s
     if H is not None:
         H[0] = (-A[:, 0, :] * g2[:, None] + A[:, 1, :] * g1[:, None]) / s[:, None]

@@ -164,3 +164,21 @@ def test_bad_tracks_are_rejected(rows, message):
 def test_missing_column_is_rejected():
     with pytest.raises(ValueError, match="lack column"):
         flows_from_tracks({"frame": np.zeros(1)}, CameraModel.from_fov())
+
+
+def test_one_sided_differences_only_where_central_ones_are_too_few():
+    cam = CameraModel.from_fov(100, 80)
+    rows = [(k, 0.1 * k, tid, 10.0 + tid + k, 20.0 + k) for k in range(3) for tid in range(6)]
+    rows += [(1, 0.1, 99, 50.0, 50.0), (2, 0.2, 99, 51.0, 50.0)]  # one-sided at frames 1 and 2
+    rows.sort(key=lambda r: (r[0], r[2]))
+    tracks = _tracks(rows)
+    by_rule = {rule: flows_from_tracks(tracks, cam, one_sided=rule)
+               for rule in ("fallback", "always", "never")}
+    # Frame 1 has six central differences: the one-sided track 99 is left out by default.
+    assert 99 not in by_rule["fallback"][1].track_id
+    assert 99 in by_rule["always"][1].track_id
+    # Frames 0 and 2 have no central difference: their one-sided ones are all there is.
+    assert len(by_rule["fallback"][0]) == 6 and 99 in by_rule["fallback"][2].track_id
+    assert len(by_rule["never"][0]) == 0 and len(by_rule["never"][1]) == 6
+    with pytest.raises(ValueError, match="one_sided must be"):
+        flows_from_tracks(tracks, cam, one_sided="sometimes")

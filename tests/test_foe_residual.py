@@ -62,3 +62,13 @@ def test_jacobians_match_numerical_derivative(whiten, seed):
     foe_residual(mu, nu, mu_dot, nu_dot, omega, t, H=H, whiten=whiten)
     np.testing.assert_allclose(H[0], numericalDerivative21(f, omega, t), atol=1e-7)
     np.testing.assert_allclose(H[1], numericalDerivative22(f, omega, t), atol=1e-7)
+
+
+def test_whitened_residual_is_finite_for_a_feature_on_the_foe():
+    rng = np.random.default_rng(4)
+    mu, nu, mu_dot, nu_dot, omega, V = _frame(rng, n=5)
+    mu[0], nu[0] = V[0] / V[2], V[1] / V[2]  # feature exactly at the FOE
+    H = [None, None]
+    with np.errstate(all="raise"):
+        e = foe_residual(mu, nu, mu_dot, nu_dot, omega, V, H=H, whiten=True)
+    assert np.all(np.isfinite(e)) and np.all(np.isfinite(H[0])) and np.all(np.isfinite(H[1]))

@@ -46,14 +46,23 @@ class FrameFlow:
 _TRACK_COLUMNS = ("frame", "t_s", "track_id", "x_px", "y_px")
 
 
-def flows_from_tracks(tracks, camera):
+#: Below this many central differences in a frame, its one-sided ones are used too (five
+#: unknowns per frame in J3).
+MIN_CENTRAL_FEATURES = 5
+
+
+def flows_from_tracks(tracks, camera, one_sided="fallback"):
     """Optical flow of every tracked feature at every frame, by finite differences of its track.
 
     Pixels are undistorted and normalised with ``camera.normalise`` and mapped to the paper's
     image axes (:func:`factors.frames.paper_from_normalised_cv`). A feature seen at the previous
     and the next frame of the log gets the 3-point central difference for non-uniform steps
-    (error O(dt^2)); one seen at only one neighbouring frame gets the two-frame one-sided
-    difference (error O(dt)); one seen at neither is left out of that frame.
+    (error O(dt^2)). One seen at only one neighbouring frame has the two-frame one-sided
+    difference, which is the flow half a frame away: its error, angular acceleration times
+    dt/2, reaches several times the flow noise of 0.5 px tracks in a hard roll. So by default
+    (``one_sided="fallback"``) it is used only in frames with fewer than
+    :data:`MIN_CENTRAL_FEATURES` central differences (the log's first and last frames, a
+    tracker restart). One seen at neither neighbour is left out of that frame.
 
     Parameters
     ----------
@@ -61,6 +70,8 @@ def flows_from_tracks(tracks, camera):
         ``frame`` (int), ``t_s`` (s), ``track_id`` (int), ``x_px``, ``y_px`` (distorted pixels,
         OpenCV convention), as from :func:`datasets.flightlog.read_tracks`. Row order is free.
     camera : datasets.camera.CameraModel
+    one_sided : {"fallback", "always", "never"}
+        When one-sided differences are used (see above).
 
     Returns
     -------
@@ -74,6 +85,8 @@ def flows_from_tracks(tracks, camera):
         Missing columns, columns of unequal length, a (frame, track_id) pair given twice, or a
         frame with two times, or frames whose times do not increase with frame number.
     """
+    if one_sided not in ("fallback", "always", "never"):
+        raise ValueError(f"one_sided must be 'fallback', 'always' or 'never', got {one_sided!r}")
     missing = [c for c in _TRACK_COLUMNS if c not in tracks]
     if missing:
         raise ValueError(f"tracks lack column(s) {', '.join(missing)}")
@@ -135,7 +148,14 @@ def flows_from_tracks(tracks, camera):
     nu_dot[fwd] = (nu_s[fwd + 1] - nu_s[fwd]) / h2[fwd]
 
     # Regroup the features that have flow by frame, track order within a frame.
-    keep = np.flatnonzero(has_prev | has_next)
+    if one_sided == "always":
+        usable = has_prev | has_next
+    elif one_sided == "never":
+        usable = central
+    else:
+        n_central = np.bincount(fi_s[central], minlength=len(frames_u))
+        usable = central | ((has_prev | has_next) & (n_central[fi_s] < MIN_CENTRAL_FEATURES))
+    keep = np.flatnonzero(usable)
     keep = keep[np.argsort(fi_s[keep], kind="stable")]  # stable: tracks stay sorted
     bounds = np.searchsorted(fi_s[keep], np.arange(len(frames_u) + 1))
     out = []
