@@ -108,7 +108,7 @@ def test_no_usable_frame_gives_zero_norm_and_nan_rms():
                    truth)
     assert res["r"]["norm2"] == 0.0 and np.isnan(res["r"]["rms"]) and res["r"]["n_used"] == 0
     r_row = format_evaluation(res).splitlines()[5].split()  # header lines, then p q r ...
-    assert r_row[:2] == ["r", "[deg/s]"] and r_row[2:5] == ["0", "-", "-"]
+    assert r_row[:2] == ["r", "[deg/s]"] and r_row[2:5] == ["0.0000", "-", "-"]
 
 
 @pytest.mark.parametrize("mutate, message", [

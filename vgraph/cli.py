@@ -179,6 +179,10 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("vgraph: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # Output piped into e.g. `head`: the reader left, nothing to report.
+        sys.stderr.close()
+        return 0
     except (UserError, ValueError, OSError) as exc:
         # Library errors for bad input (LogFormatError, scenario errors) are ValueErrors that
         # already name the file and the problem.

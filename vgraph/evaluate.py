@@ -159,4 +159,4 @@ def format_evaluation(result, title=None):
 
 
 def _num(x):
-    return f"{'-':>12}" if not np.isfinite(x) else f"{x:>12.5g}"
+    return f"{'-':>12}" if not np.isfinite(x) else f"{x:>12.4f}"
