@@ -1,0 +1,336 @@
+"""GTSAM factors of the FOE constraint (Eq. 38) and its parallax step (Eqs. 29-30).
+
+Two factor families, each in two layouts:
+
+* **Rates and FOE** (stage one, Eq. 38): a feature's collinearity residual over the frame's body
+  rates (``Vector3`` key, body axes, rad/s) and translation direction (``Unit3`` key, the paper's
+  camera axes). The factor rotates the rates into camera axes with ``R_body_paper``. The direction
+  lives on the sphere, so a FOE far outside the image or at infinity (``t3 -> 0``: a camera tilted
+  away from the flight path, large sideslip) is an ordinary value, not a singularity.
+* **Wind-axis angles** (stage two): the same constraint with the rates held at stage one's
+  estimate, over a ``Vector2`` key ``(alpha, beta)``, body angles, rad, with
+  ``t_cam = R_body_paper.T @ direction(alpha, beta)``.
+
+Layouts: ``*_factor`` builds one ``gtsam.CustomFactor`` per feature (1-D residual, any noise model,
+e.g. a robust one); ``*_frame_factor`` builds one ``CustomFactor`` for all of a frame's features,
+evaluated in numpy, with the robust kernel applied per feature inside it the way GTSAM's
+``noiseModel.Robust`` does it when it linearises (residual and Jacobian rows scaled by
+``sqrt(weight)``), so both layouts linearise to the same system. The per-frame layout makes one
+Python callback per frame instead of one per feature.
+
+Residuals (see :mod:`factors.foe_residual`): whitened, the translational flow's component
+perpendicular to the ray from the FOE, 1/s, whose noise is the flow noise itself; raw, Eq. 38 in
+homogeneous form, whose noise grows with the feature's distance from the FOE.
+"""
+from functools import partial
+
+import gtsam
+import numpy as np
+
+from .foe_residual import foe_residual
+from .frames import velocity_direction_from_wind_angles
+
+#: Robust kernels understood by :func:`robust_weights` and :func:`noise_model`.
+ROBUST_KERNELS = ("huber", "cauchy")
+
+
+def _check_rotation(R_body_paper):
+    R = np.asarray(R_body_paper, dtype=float)
+    if R.shape != (3, 3):
+        raise ValueError(f"R_body_paper must have shape (3, 3), got {R.shape}")
+    return R
+
+
+def _feature_arrays(mu, nu, mu_dot, nu_dot):
+    arrays = [np.atleast_1d(np.asarray(a, dtype=float)) for a in (mu, nu, mu_dot, nu_dot)]
+    n = arrays[0].shape
+    if any(a.shape != n or a.ndim != 1 for a in arrays):
+        raise ValueError("mu, nu, mu_dot, nu_dot must be 1-D arrays of one length")
+    return arrays
+
+
+def robust_weights(r, kernel, k):
+    """IRLS weights of whitened residuals, as GTSAM's ``mEstimator`` kernels give them.
+
+    Parameters
+    ----------
+    r : array, shape (N,)
+        Whitened residuals (residual / sigma), dimensionless.
+    kernel : {"huber", "cauchy"} or None
+        None gives unit weights.
+    k : float
+        Kernel threshold, in sigmas.
+
+    Returns
+    -------
+    w : array, shape (N,)
+        Huber: ``1`` for ``|r| <= k`` else ``k/|r|``; Cauchy: ``1 / (1 + (r/k)^2)``.
+    """
+    r = np.abs(np.asarray(r, dtype=float))
+    if kernel is None:
+        return np.ones_like(r)
+    if kernel == "huber":
+        return np.where(r <= k, 1.0, k / np.maximum(r, 1e-300))
+    if kernel == "cauchy":
+        return 1.0 / (1.0 + (r / k) ** 2)
+    raise ValueError(f"unknown robust kernel {kernel!r}; use one of {ROBUST_KERNELS} or None")
+
+
+def noise_model(sigma, kernel=None, k=1.345):
+    """One-dimensional isotropic noise model, optionally robust.
+
+    Parameters
+    ----------
+    sigma : float
+        Standard deviation of the residual, in the residual's units.
+    kernel : {"huber", "cauchy"} or None
+    k : float
+        Kernel threshold, in sigmas.
+    """
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise ValueError(f"sigma must be positive and finite, got {sigma!r}")
+    base = gtsam.noiseModel.Isotropic.Sigma(1, float(sigma))
+    if kernel is None:
+        return base
+    if kernel == "huber":
+        m = gtsam.noiseModel.mEstimator.Huber.Create(float(k))
+    elif kernel == "cauchy":
+        m = gtsam.noiseModel.mEstimator.Cauchy.Create(float(k))
+    else:
+        raise ValueError(f"unknown robust kernel {kernel!r}; use one of {ROBUST_KERNELS} or None")
+    return gtsam.noiseModel.Robust.Create(m, base)
+
+
+# --------------------------------------------------------------------------- stage one: rates, FOE
+
+def _rates_foe_residual(meas, R_body_paper, whiten, omega_body, unit, want_h):
+    """Residuals and Jacobians of features ``meas = (mu, nu, mu_dot, nu_dot)``; Unit3 tangent."""
+    Hd = np.zeros((3, 2), order="F") if want_h else None
+    t = unit.point3(Hd) if want_h else unit.point3()
+    omega_cam = R_body_paper.T @ omega_body
+    H = [None, None] if want_h else None
+    e = foe_residual(*meas, omega_cam, t, H=H, whiten=whiten)
+    if not want_h:
+        return e, None, None
+    return e, H[0] @ R_body_paper.T, H[1] @ Hd
+
+
+def _rates_foe_error(meas, R_body_paper, whiten, this, values, H):
+    omega = values.atVector(this.keys()[0])
+    unit = values.atUnit3(this.keys()[1])
+    e, J_w, J_t = _rates_foe_residual(meas, R_body_paper, whiten, omega, unit, H is not None)
+    if H is not None:
+        H[0] = np.asfortranarray(J_w.reshape(1, 3))
+        H[1] = np.asfortranarray(J_t.reshape(1, 2))
+    return e.reshape(1)
+
+
+def rates_foe_factor(key_rates, key_direction, mu, nu, mu_dot, nu_dot, R_body_paper, noise,
+                     whiten=True):
+    """One feature's Eq. 38 factor over body rates and translation direction.
+
+    Parameters
+    ----------
+    key_rates : int
+        ``Vector3`` key: body rates (p, q, r), body axes, rad/s.
+    key_direction : int
+        ``Unit3`` key: translation direction, the paper's camera axes.
+    mu, nu, mu_dot, nu_dot : float
+        The feature's position and measured flow (1/s), paper image axes.
+    R_body_paper : array, shape (3, 3)
+        Paper camera axes in body axes.
+    noise : gtsam.noiseModel.Base
+        One-dimensional noise model (see :func:`noise_model`).
+    whiten : bool
+        Whitened residual (1/s) or raw Eq. 38.
+
+    Returns
+    -------
+    gtsam.CustomFactor
+    """
+    meas = tuple(np.array([float(x)]) for x in (mu, nu, mu_dot, nu_dot))
+    R = _check_rotation(R_body_paper)
+    return gtsam.CustomFactor(noise, [key_rates, key_direction],
+                              partial(_rates_foe_error, meas, R, bool(whiten)))
+
+
+def robust_loss(r, kernel, k):
+    """Loss of whitened residuals, as GTSAM's ``mEstimator`` kernels define it.
+
+    Parameters as :func:`robust_weights`. Returns ``rho``, shape (N,): ``r^2 / 2`` without a
+    kernel; Huber ``r^2/2`` for ``|r| <= k`` else ``k |r| - k^2/2``; Cauchy
+    ``k^2/2 log(1 + (r/k)^2)``.
+    """
+    r = np.abs(np.asarray(r, dtype=float))
+    if kernel is None:
+        return 0.5 * r * r
+    if kernel == "huber":
+        return np.where(r <= k, 0.5 * r * r, k * r - 0.5 * k * k)
+    if kernel == "cauchy":
+        return 0.5 * k * k * np.log1p((r / k) ** 2)
+    raise ValueError(f"unknown robust kernel {kernel!r}; use one of {ROBUST_KERNELS} or None")
+
+
+def _frame_error(residual_fn, n_keys, sigma, kernel, k, this, values, H):
+    """Rows ``sqrt(w_i) r_i`` (Jacobian rows ``sqrt(w_i) dr_i``), as ``noiseModel.Robust``
+    linearises, plus one constant row (zero Jacobian) that makes the factor's error the kernels'
+    total loss ``sum rho(r_i)``: Levenberg-Marquardt then judges steps by the same cost as with
+    per-feature robust factors and converges to the same point."""
+    want_h = H is not None
+    e, jacobians = residual_fn(values, this.keys(), want_h)
+    r = e / sigma
+    w = robust_weights(r, kernel, k)
+    s = np.sqrt(w) / sigma
+    excess = np.sum(2.0 * robust_loss(r, kernel, k) - w * r * r)
+    if want_h:
+        for i in range(n_keys):
+            J = jacobians[i] * s[:, None]
+            H[i] = np.asfortranarray(np.vstack([J, np.zeros((1, J.shape[1]))]))
+    return np.concatenate([e * s, [np.sqrt(max(excess, 0.0))]])
+
+
+def _rates_foe_frame_residual(meas, R_body_paper, whiten, values, keys, want_h):
+    omega = values.atVector(keys[0])
+    unit = values.atUnit3(keys[1])
+    e, J_w, J_t = _rates_foe_residual(meas, R_body_paper, whiten, omega, unit, want_h)
+    return e, (J_w, J_t)
+
+
+def rates_foe_frame_factor(key_rates, key_direction, mu, nu, mu_dot, nu_dot, R_body_paper, sigma,
+                           kernel=None, k=1.345, whiten=True):
+    """All of a frame's Eq. 38 residuals in one factor, robust kernel applied per feature.
+
+    Parameters
+    ----------
+    key_rates, key_direction : int
+        As :func:`rates_foe_factor`.
+    mu, nu, mu_dot, nu_dot : array, shape (N,)
+        Feature positions and measured flow (1/s), paper image axes.
+    R_body_paper : array, shape (3, 3)
+    sigma : float or array, shape (N,)
+        Standard deviation of each residual.
+    kernel : {"huber", "cauchy"} or None
+    k : float
+        Kernel threshold, in sigmas.
+    whiten : bool
+
+    Returns
+    -------
+    gtsam.CustomFactor
+        (N+1)-dimensional residual with a unit noise model: ``sqrt(w_i) * e_i / sigma_i`` and a
+        constant row; it linearises exactly as N per-feature factors with
+        ``Robust(kernel, Isotropic(sigma_i))`` and its error is theirs, ``sum rho(e_i/sigma_i)``.
+    """
+    meas = tuple(_feature_arrays(mu, nu, mu_dot, nu_dot))
+    n = meas[0].size
+    sig = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
+    if not np.all(np.isfinite(sig) & (sig > 0)):
+        raise ValueError("sigma must be positive and finite")
+    robust_weights(np.zeros(1), kernel, k)  # validates the kernel name early
+    R = _check_rotation(R_body_paper)
+    fn = partial(_rates_foe_frame_residual, meas, R, bool(whiten))
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(n + 1), [key_rates, key_direction],
+                              partial(_frame_error, fn, 2, sig, kernel, float(k)))
+
+
+# --------------------------------------------------------------------------- stage two: wind angles
+
+def _wind_residual(meas, R_body_paper, whiten, angles, want_h):
+    """``meas = (mu, nu, mu_T, nu_T)``: translational flow, rates already removed."""
+    Hd = [None] if want_h else None
+    d_body = velocity_direction_from_wind_angles(angles[0], angles[1], H=Hd)
+    t = R_body_paper.T @ d_body
+    H = [None, None] if want_h else None
+    e = foe_residual(*meas, np.zeros(3), t, H=H, whiten=whiten)
+    if not want_h:
+        return e, None
+    return e, H[1] @ (R_body_paper.T @ Hd[0])
+
+
+def _wind_error(meas, R_body_paper, whiten, this, values, H):
+    angles = values.atVector(this.keys()[0])
+    e, J = _wind_residual(meas, R_body_paper, whiten, angles, H is not None)
+    if H is not None:
+        H[0] = np.asfortranarray(J.reshape(1, 2))
+    return e.reshape(1)
+
+
+def wind_angle_factor(key_angles, mu, nu, mu_T, nu_T, R_body_paper, noise, whiten=True):
+    """One feature's flow-line factor over the wind-axis angles (the parallax step, Eqs. 29-30).
+
+    Parameters
+    ----------
+    key_angles : int
+        ``Vector2`` key: (alpha, beta), body angles, rad.
+    mu, nu : float
+        Feature position, paper image axes.
+    mu_T, nu_T : float
+        Its translational flow (measured flow minus the rotational flow of the estimated rates),
+        1/s.
+    R_body_paper : array, shape (3, 3)
+    noise : gtsam.noiseModel.Base
+        One-dimensional noise model. Whitened, the residual is the distance from the FOE to the
+        feature's flow line times its parallax ``|flow_T| / |feature - FOE|``: with the flow
+        noise as sigma, features weigh by parallax squared, the likelihood's own weighting.
+    whiten : bool
+
+    Returns
+    -------
+    gtsam.CustomFactor
+    """
+    meas = tuple(np.array([float(x)]) for x in (mu, nu, mu_T, nu_T))
+    R = _check_rotation(R_body_paper)
+    return gtsam.CustomFactor(noise, [key_angles], partial(_wind_error, meas, R, bool(whiten)))
+
+
+def _wind_frame_residual(meas, R_body_paper, whiten, values, keys, want_h):
+    e, J = _wind_residual(meas, R_body_paper, whiten, values.atVector(keys[0]), want_h)
+    return e, (J,)
+
+
+def wind_angle_frame_factor(key_angles, mu, nu, mu_T, nu_T, R_body_paper, sigma, kernel=None,
+                            k=1.345, whiten=True):
+    """All of a frame's flow-line residuals over (alpha, beta) in one factor.
+
+    Parameters as :func:`wind_angle_factor`, with arrays of shape (N,) and ``sigma`` (float or
+    shape (N,)), ``kernel`` and ``k`` as :func:`rates_foe_frame_factor`.
+    """
+    meas = tuple(_feature_arrays(mu, nu, mu_T, nu_T))
+    n = meas[0].size
+    sig = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
+    if not np.all(np.isfinite(sig) & (sig > 0)):
+        raise ValueError("sigma must be positive and finite")
+    robust_weights(np.zeros(1), kernel, k)
+    R = _check_rotation(R_body_paper)
+    fn = partial(_wind_frame_residual, meas, R, bool(whiten))
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(n + 1), [key_angles],
+                              partial(_frame_error, fn, 1, sig, kernel, float(k)))
+
+
+# --------------------------------------------------------------------------- direction smoothness
+
+def _direction_between_error(this, values, H):
+    p = values.atUnit3(this.keys()[0])
+    q = values.atUnit3(this.keys()[1])
+    if H is None:
+        return np.asarray(p.errorVector(q)).reshape(2)
+    Hp = np.zeros((2, 2), order="F")
+    Hq = np.zeros((2, 2), order="F")
+    e = np.asarray(p.errorVector(q, Hp, Hq)).reshape(2)
+    H[0] = Hp
+    H[1] = Hq
+    return e
+
+
+def direction_between_factor(key1, key2, sigma):
+    """Random-walk smoothness between two translation directions (``Unit3`` keys).
+
+    Parameters
+    ----------
+    key1, key2 : int
+        ``Unit3`` keys of consecutive frames.
+    sigma : float
+        Standard deviation of the change, rad (small-angle tangent error).
+    """
+    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(2, float(sigma)), [key1, key2],
+                              _direction_between_error)

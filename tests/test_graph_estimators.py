@@ -1,0 +1,221 @@
+"""Factor-graph estimators on synthetic flow with known truth (nose and tilted cameras)."""
+import numpy as np
+import pytest
+
+from datasets.camera import CameraModel
+from datasets.synthetic import camera_mount
+from factors import flow_model as fm
+from factors import frames
+from vgraph import graph_estimators as ge
+from vgraph.flow import FrameFlow
+
+FPS = 30.0
+
+
+def _camera(pitch_down_deg=0.0):
+    a = np.deg2rad(pitch_down_deg)
+    Ry = np.array([[np.cos(a), 0, -np.sin(a)], [0, 1, 0], [np.sin(a), 0, np.cos(a)]])
+    return CameraModel.from_fov(640, 480, np.deg2rad(60.0),
+                                R_body_camera=Ry @ frames.R_BODY_CAMERA_NOSE)
+
+
+def _truth(t):
+    omega = np.array([0.9 * np.sin(1.5 * t), 0.3 + 0.2 * np.cos(2.0 * t), 0.1 * np.sin(t)])
+    return omega, 0.06 + 0.03 * np.sin(t), 0.02 * np.cos(0.7 * t)
+
+
+def _flows(camera, n_frames=30, n_features=40, sigma_px=0.0, outliers=0.0, seed=0, start=0):
+    """Flows (Eqs. 15a-15b) at random pixels and depths; Gaussian pixel noise of std ``sigma_px``
+    carried through central differences; ``outliers``: share of flows off by 20 px of one
+    position. Returns (flows, omega (F, 3), alpha (F,), beta (F,))."""
+    rng = np.random.default_rng(seed)
+    R, dt, f = camera.R_body_paper, 1.0 / FPS, camera.fx
+    flows, om, al, be = [], [], [], []
+    for k in range(start, start + n_frames):
+        omega, alpha, beta = _truth(k * dt)
+        V = 100.0 * frames.velocity_direction_from_wind_angles(alpha, beta)
+        px = rng.uniform([0, 0], [camera.width, camera.height], (n_features, 2))
+        mu, nu = frames.paper_from_normalised_cv(*camera.normalise(px))
+        mu_dot, nu_dot = fm.optical_flow(mu, nu, R.T @ omega, R.T @ V,
+                                         rng.uniform(30.0, 300.0, n_features))
+        e = rng.normal(0.0, sigma_px, (3, 2, n_features)) / f
+        mu, nu = mu + e[1, 0], nu + e[1, 1]
+        mu_dot = mu_dot + (e[2, 0] - e[0, 0]) / (2 * dt)
+        nu_dot = nu_dot + (e[2, 1] - e[0, 1]) / (2 * dt)
+        bad = rng.random(n_features) < outliers
+        ang = rng.uniform(0, 2 * np.pi, n_features)
+        mu_dot = mu_dot + bad * 20.0 / f / (2 * dt) * np.cos(ang)
+        nu_dot = nu_dot + bad * 20.0 / f / (2 * dt) * np.sin(ang)
+        flows.append(FrameFlow(k, k * dt, np.arange(n_features), mu, nu, mu_dot, nu_dot))
+        om.append(omega)
+        al.append(alpha)
+        be.append(beta)
+    return flows, np.array(om), np.array(al), np.array(be)
+
+
+def _arrays(estimates):
+    return (np.array([e.omega for e in estimates]), np.array([e.alpha for e in estimates]),
+            np.array([e.beta for e in estimates]))
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+ESTIMATORS = {
+    "smoother": lambda **kw: ge.SmootherEstimator(**kw),
+    "isam2": lambda **kw: ge.IncrementalEstimator(**kw),
+    "fixed-lag": lambda **kw: ge.FixedLagEstimator(lag_s=0.5, **kw),
+}
+
+
+@pytest.mark.parametrize("mode", list(ESTIMATORS))
+@pytest.mark.parametrize("mount", ["nose", "pitched_30", "side_90"])
+def test_noise_free_recovery(mode, mount):
+    """Every mode recovers rates to 2e-4 rad/s and alpha, beta to 2e-4 rad (fixed-lag, causal and
+    one iSAM2 step per frame: 5e-4), at every frame; for a nose camera, one
+    pitched down 30 deg (FOE outside the image) and one looking out of the right wing (FOE at
+    infinity, t3 = 0: only the Unit3 direction represents it)."""
+    cam = {"nose": _camera(), "pitched_30": _camera(30.0),
+           "side_90": CameraModel.from_fov(640, 480, np.deg2rad(60.0),
+                                           R_body_camera=camera_mount(yaw_right_rad=np.pi / 2))
+           }[mount]
+    flows, omega, alpha, beta = _flows(cam)
+    t = cam.R_body_paper.T @ frames.velocity_direction_from_wind_angles(alpha[0], beta[0])
+    if mount == "pitched_30":
+        assert abs(t[0] / t[2]) > 0.5 * cam.height / cam.fy  # vertical half field of view 22.5 deg
+    if mount == "side_90":
+        assert abs(t[2]) < 0.03
+    # noise-free data: tell the estimator its pixel noise is tiny, so the priors cannot bias it
+    est = ESTIMATORS[mode](pixel_noise_px=0.01).estimate(flows, cam)
+    assert len(est) == len(flows) and all(e.status == "ok" for e in est)
+    w, a, b = _arrays(est)
+    tol = 2e-4 if mode != "fixed-lag" else 5e-4
+    assert np.max(np.abs(w - omega)) < tol
+    assert np.max(np.abs(a - alpha)) < tol and np.max(np.abs(b - beta)) < tol
+    assert all(np.all(np.isfinite(e.sigma_omega) & (e.sigma_omega > 0)) for e in est)
+    assert all(e.sigma_alpha > 0 and e.sigma_beta > 0 and e.n_features == 40 for e in est)
+
+
+def test_smoother_beats_per_frame_j3_and_sigmas_are_consistent():
+    """0.5 px noise: smoother RMS below the per-frame J3's (and a per-frame graph's), by 1.5x;
+    its marginal sigmas match its errors (RMS of error / sigma within 0.5-2)."""
+    cam = _camera()
+    flows, omega, alpha, beta = _flows(cam, n_frames=40, sigma_px=0.5, seed=1)
+    params = ge.GraphParameters(pixel_noise_px=0.5)
+    est = ge.SmootherEstimator(params).estimate(flows, cam)
+    w, a, b = _arrays(est)
+    # per-frame references: each frame alone (no smoothness prior), and the paper's J3 if present
+    alone = ge.SmootherEstimator(params, rate_psd=1e8, wind_angle_psd=1e8).estimate(flows, cam)
+    w1, a1, b1 = _arrays(alone)
+    assert _rms(w - omega) * 1.5 < _rms(w1 - omega)
+    assert _rms(a - alpha) * 1.5 < _rms(a1 - alpha)
+    solve = ge._optional("vgraph.frame_solvers", "solve_j3_rates")
+    if solve is not None:
+        wj = np.array([cam.R_body_paper @ solve(f)[0] for f in flows])
+        assert _rms(w - omega) * 1.5 < _rms(wj - omega)
+    z = (w - omega) / np.array([e.sigma_omega for e in est])
+    assert 0.5 < _rms(z) < 2.0
+
+
+def test_fixed_lag_is_causal():
+    """Fixed-lag estimates up to frame k0 do not change when frames after k0 change."""
+    cam = _camera()
+    flows, *_ = _flows(cam, n_frames=30, sigma_px=0.5, seed=2)
+    later, *_ = _flows(cam, n_frames=15, sigma_px=2.0, seed=3, start=15)
+    altered = flows[:15] + later
+    fl = ge.FixedLagEstimator(lag_s=0.3)
+    w, a, b = _arrays(fl.estimate(flows, cam))
+    w2, a2, b2 = _arrays(fl.estimate(altered, cam))
+    np.testing.assert_array_equal(w[:15], w2[:15])
+    np.testing.assert_array_equal(a[:15], a2[:15])
+    assert np.max(np.abs(w[15:] - w2[15:])) > 1e-6
+    # the smoother, by contrast, is not causal: later frames move earlier estimates
+    ws, _, _ = _arrays(ge.SmootherEstimator().estimate(flows, cam))
+    ws2, _, _ = _arrays(ge.SmootherEstimator().estimate(altered, cam))
+    assert np.max(np.abs(ws[10:15] - ws2[10:15])) > 1e-6
+
+
+@pytest.mark.parametrize("kernel", ["huber", "cauchy"])
+def test_robust_kernel_resists_outliers(kernel):
+    """5% of flows off by 20 px: the robust smoother's rate RMS stays within 2x of clean data and
+    below half the non-robust one's."""
+    cam = _camera()
+    clean, omega, alpha, _ = _flows(cam, sigma_px=0.3, seed=4)
+    dirty, *_ = _flows(cam, sigma_px=0.3, seed=4, outliers=0.05)
+    w_clean, _, _ = _arrays(ge.SmootherEstimator(robust_kernel=kernel).estimate(clean, cam))
+    w_rob, a_rob, _ = _arrays(ge.SmootherEstimator(robust_kernel=kernel).estimate(dirty, cam))
+    w_ls, a_ls, _ = _arrays(ge.SmootherEstimator(robust_kernel=None).estimate(dirty, cam))
+    assert _rms(w_rob - omega) < 2.0 * _rms(w_clean - omega)
+    assert _rms(w_rob - omega) < 0.5 * _rms(w_ls - omega)
+    assert _rms(a_rob - alpha) < 0.5 * _rms(a_ls - alpha)
+
+
+def test_frame_layout_matches_per_feature_layout():
+    """One vectorised factor per frame gives the per-feature factors' answers (to 1e-9)."""
+    cam = _camera(20.0)
+    flows, *_ = _flows(cam, n_frames=8, n_features=15, sigma_px=0.5, outliers=0.1, seed=5)
+    for mode in ("smoother", "fixed-lag"):
+        fast = _arrays(ESTIMATORS[mode](layout="frame").estimate(flows, cam))
+        slow = _arrays(ESTIMATORS[mode](layout="feature").estimate(flows, cam))
+        for x, y in zip(fast, slow):
+            np.testing.assert_allclose(x, y, atol=1e-9)
+
+
+@pytest.mark.parametrize("mode", list(ESTIMATORS))
+def test_frames_with_too_few_features_keep_the_chain(mode):
+    """Frames 10-12 keep 3 features: status prior_only, estimates carried by the priors (within
+    0.05 rad/s of the truth when smoothing across the gap, 0.15 rad/s when only extrapolating
+    causally: p changes by ~0.13 rad/s over the gap)."""
+    cam = _camera()
+    flows, omega, alpha, _ = _flows(cam)
+    for k in (10, 11, 12):
+        flows[k] = flows[k].subset(np.arange(3))
+    flows[13] = flows[13].subset(np.arange(40) % 2 == 0)  # and one frame with NaN-free half
+    flows[14].mu_dot[:5] = np.nan  # unusable features are dropped
+    est = ESTIMATORS[mode]().estimate(flows, cam)
+    status = [e.status for e in est]
+    assert status[10:13] == [ge.STATUS_PRIOR_ONLY] * 3 and status.count("ok") == 27
+    assert [est[k].n_features for k in (10, 13, 14)] == [0, 20, 35]
+    w, a, _ = _arrays(est)
+    assert np.all(np.isfinite(w)) and np.all(np.isfinite(a))
+    assert np.max(np.abs(w[10:13] - omega[10:13])) < (0.15 if mode == "fixed-lag" else 0.05)
+    assert np.max(np.abs(a[10:13] - alpha[10:13])) < 0.01
+    # the sigma grows where there are no measurements
+    assert est[11].sigma_omega[0] > 2 * est[5].sigma_omega[0]
+
+
+def test_bad_input_is_reported():
+    cam = _camera()
+    flows, *_ = _flows(cam, n_frames=3)
+    with pytest.raises(ValueError, match="no flows"):
+        ge.SmootherEstimator().estimate([], cam)
+    with pytest.raises(ValueError, match="strictly increasing"):
+        ge.SmootherEstimator().estimate([flows[1], flows[0]], cam)
+    with pytest.raises(TypeError, match="FrameFlow"):
+        ge.SmootherEstimator().estimate([1, 2], cam)
+    with pytest.raises(ValueError, match="rate_psd"):
+        ge.GraphParameters(rate_psd=0.0)
+    with pytest.raises(ValueError, match="robust_kernel"):
+        ge.GraphParameters(robust_kernel="tukey")
+    with pytest.raises(ValueError, match="min_features"):
+        ge.GraphParameters(min_features=3)
+    with pytest.raises(ValueError, match="lag_s"):
+        ge.FixedLagEstimator(lag_s=-1.0)
+    with pytest.raises(ValueError, match="must exceed"):
+        ge.FixedLagEstimator(lag_s=0.01).estimate(flows, cam)
+    with pytest.raises(TypeError, match="GraphParameters"):
+        ge.SmootherEstimator(params={"rate_psd": 1.0})
+
+
+@pytest.mark.parametrize("mode", list(ESTIMATORS))
+def test_recovery_without_the_per_frame_solver(mode):
+    """Initial values from the previous frame only (and the first frame solved alone from level
+    flight): the same 2e-4 (fixed-lag 5e-4) recovery on a camera pitched down 30 deg."""
+    cam = _camera(30.0)
+    flows, omega, alpha, beta = _flows(cam, n_frames=20)
+    est = ESTIMATORS[mode](pixel_noise_px=0.01, use_frame_solver=False).estimate(flows, cam)
+    w, a, b = _arrays(est)
+    tol = 5e-4 if mode == "fixed-lag" else 2e-4
+    assert np.max(np.abs(w - omega)) < tol
+    assert np.max(np.abs(a - alpha)) < tol and np.max(np.abs(b - beta)) < tol

@@ -1,0 +1,691 @@
+"""Factor-graph estimators of body rates and wind-axis angles over a whole log (Eq. 38 in time).
+
+Two stages, as the paper's Method 3, each a chain over the frames:
+
+1. **Rates.** Per frame ``k`` a ``Vector3`` key ``W(k)`` (body rates p, q, r, rad/s) and a
+   ``Unit3`` key ``T(k)`` (translation direction, the paper's camera axes). Every selected feature
+   gives an Eq. 38 factor over both (:mod:`factors.gtsam_factors`). Rates are chained by a random
+   walk ``W(k+1) - W(k) ~ N(0, q_rate * dt)`` with ``q_rate`` the angular-acceleration spectral
+   density, rad^2/s^3; directions by ``T(k) -> T(k+1) ~ N(0, q_angle * dt)``.
+2. **Wind-axis angles.** Per frame a ``Vector2`` key ``A(k) = (alpha, beta)`` (rad). The rates of
+   stage one are held fixed and their rotational flow removed; the features with the largest
+   translational flow (the paper's parallax step, Eqs. 27-30) give flow-line factors. Angles are
+   chained by ``A(k+1) - A(k) ~ N(0, q_angle * dt)``, ``q_angle`` in rad^2/s.
+
+Per-feature noise is physical: a tracker's pixel noise ``sigma_px`` gives, by central differences,
+flow noise ``sigma_flow = sigma_px / f / (sqrt(2) dt)`` (1/s), the whitened residual's sigma.
+
+Three estimators share :class:`GraphParameters`:
+
+* :class:`SmootherEstimator`: batch Levenberg-Marquardt over the whole log (offline; every
+  estimate uses all data).
+* :class:`IncrementalEstimator`: ``gtsam.ISAM2`` fed frame by frame; reports the final estimates.
+* :class:`FixedLagEstimator`: ``gtsam.IncrementalFixedLagSmoother``; reports at each frame what was
+  known at that frame (causal).
+
+Frames with fewer than ``min_features`` usable features keep their keys: the random walks carry
+rates and angles across them, their status is ``prior_only``. Standard deviations come from the
+marginal covariances (stage two's ignore the uncertainty of stage one's rates).
+"""
+import importlib.util
+import sys
+from dataclasses import dataclass, replace
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import A, T, W
+from tqdm import tqdm
+
+from factors import gtsam_factors as gf
+from factors.foe_residual import expansion, foe_residual, translational_flow_estimate
+from factors.frames import velocity_direction_from_wind_angles, wind_angles_from_velocity
+from vgraph.flow import FrameFlow
+from vgraph.results import FrameEstimate
+
+#: Status of frames whose estimate comes from the smoothness priors only.
+STATUS_PRIOR_ONLY = "prior_only"
+LAYOUTS = ("frame", "feature")
+#: A frame's initial guess is refined alone when the median robust loss of its features exceeds
+#: this (about 0.23 at the optimum; 2 means half the residuals beyond 2 sigma). A median, so
+#: a few outlier tracks do not trigger it.
+REFINE_MEDIAN_LOSS = 2.0
+#: Levenberg-Marquardt stops when the cost changes by less than this fraction.
+LM_RELATIVE_ERROR_TOL = 1e-6
+#: Extra iSAM2 iterations on the first frame, which starts from the nominal guess.
+FIRST_FRAME_EXTRA_UPDATES = 5
+
+
+@dataclass(frozen=True)
+class GraphParameters:
+    """Parameters shared by the factor-graph estimators (SI units, radians).
+
+    Attributes
+    ----------
+    pixel_noise_px : float
+        Standard deviation of a tracked feature's position, pixels (each axis). The paper's noisy
+        case, uniform +-0.5 px, has 0.29 px.
+    rate_psd : float
+        Spectral density of the body angular acceleration, rad^2/s^3: the rates' random walk has
+        ``sigma = sqrt(rate_psd * dt)`` per step. Default 3e-3, the best of 1e-4 .. 1e8 on an
+        F-16-like manoeuvre (rates to 1.5 rad/s changing within 0.5 s, +-0.5 px, 30 and 100
+        features per frame; ``benchmarks/bench_estimators.py --study``). Far below the
+        manoeuvre's true acceleration power: the data override the prior when rates change.
+    wind_angle_psd : float
+        Spectral density of the wind-angle rates, rad^2/s, for ``(alpha, beta)`` and the direction
+        of translation: ``sigma = sqrt(wind_angle_psd * dt)`` per step. Default 1e-4, the best
+        of 1e-6 .. 1e8 on the same manoeuvre (alpha changing by 0.12 rad within 0.5 s).
+    robust_kernel : {"huber", "cauchy"} or None
+        Kernel on every feature's residual. Default Huber: on clean data it matches least
+        squares within 2% RMS; with 5% of tracks 20 px off it keeps the rates at 0.0023-0.0027
+        rad/s RMS where least squares gives 0.017-0.020 (Cauchy: worse on clean data).
+    robust_threshold : float
+        Kernel threshold, in sigmas of the residual. Default 2.0: 1.345 costs 7% alpha RMS on
+        clean data, 3.0 lets outliers add 20-40%.
+    whitened : bool
+        Whitened residual (perpendicular translational flow, 1/s) or the raw Eq. 38. Default
+        True: 5-20% lower RMS than raw on nose and 25-degree-tilted cameras.
+    max_features : int
+        Features used per frame in stage one (``vgraph.feature_selection``: spread over the
+        image). Default 400: on 2000-feature frames, 25/100/400 features give q RMS
+        0.034/0.0064/0.0024 rad/s and alpha RMS 0.46/0.10/0.045 deg for 0.61/0.54/0.63 s per
+        150 frames (the per-frame factor's cost hardly grows with its rows).
+    max_wind_features : int
+        Features with the largest translational flow used per frame in stage two (default 200,
+        half of ``max_features``).
+    min_features : int
+        Below this many usable features a frame has no feature factors (``prior_only``).
+    layout : {"frame", "feature"}
+        One numpy-vectorised factor per frame, or one ``CustomFactor`` per feature (slower; the
+        same linearisation).
+    initial_rate_sigma : float
+        Weak prior on the first frame's rates, rad/s.
+    initial_angle_sigma : float
+        Weak prior on the first frame's wind-axis angles, rad.
+    max_iterations : int
+        Levenberg-Marquardt iterations of the smoother.
+    relinearize_threshold : float
+        iSAM2's relinearisation threshold (tangent-space units of every key).
+    isam2_iterations : int
+        iSAM2 updates per frame (the extra ones relinearise and iterate further).
+    use_frame_solver : bool
+        Initialise each frame from the per-frame J3 solve (``vgraph.frame_solvers``) when present.
+    """
+
+    pixel_noise_px: float = 0.3
+    rate_psd: float = 3e-3
+    wind_angle_psd: float = 1e-4
+    robust_kernel: str | None = "huber"
+    robust_threshold: float = 2.0
+    whitened: bool = True
+    max_features: int = 400
+    max_wind_features: int = 200
+    min_features: int = 5
+    layout: str = "frame"
+    initial_rate_sigma: float = 3.0
+    initial_angle_sigma: float = 0.5
+    max_iterations: int = 50
+    relinearize_threshold: float = 0.01
+    isam2_iterations: int = 1
+    use_frame_solver: bool = True
+
+    def __post_init__(self):
+        for name in ("pixel_noise_px", "rate_psd", "wind_angle_psd", "robust_threshold",
+                     "initial_rate_sigma", "initial_angle_sigma", "relinearize_threshold"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"GraphParameters.{name} must be positive and finite, "
+                                 f"got {value!r}")
+        for name in ("max_features", "max_wind_features", "max_iterations", "isam2_iterations"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"GraphParameters.{name} must be a positive integer, "
+                                 f"got {value!r}")
+        if int(self.min_features) != self.min_features or self.min_features < 5:
+            raise ValueError(f"GraphParameters.min_features must be an integer >= 5 (five "
+                             f"unknowns per frame), got {self.min_features!r}")
+        if self.robust_kernel not in (None,) + gf.ROBUST_KERNELS:
+            raise ValueError(f"GraphParameters.robust_kernel must be one of {gf.ROBUST_KERNELS} "
+                             f"or None, got {self.robust_kernel!r}")
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"GraphParameters.layout must be one of {LAYOUTS}, "
+                             f"got {self.layout!r}")
+
+
+# --------------------------------------------------------------------------- optional helpers
+
+def _optional(module, name):
+    """``module.name`` if the module is in the tree and defines it, else None."""
+    if importlib.util.find_spec(module) is None:
+        return None
+    return getattr(importlib.import_module(module), name, None)
+
+
+def _select_features(flow, max_features):
+    """Indices of at most ``max_features`` features, via ``vgraph.feature_selection`` if present."""
+    if len(flow) <= max_features:
+        return np.arange(len(flow))
+    select = _optional("vgraph.feature_selection", "select_features")
+    if select is not None:
+        return np.asarray(select(flow, max_features))
+    # Stand-in until feature_selection exists: evenly spaced in track order (deterministic).
+    return np.unique(np.linspace(0, len(flow) - 1, max_features).round().astype(int))
+
+
+# --------------------------------------------------------------------------- preparation
+
+@dataclass
+class _Frame:
+    """One flow, cleaned and thinned: the features the graph uses."""
+
+    k: int
+    t_s: float
+    flow: FrameFlow
+    ok: bool
+
+
+@dataclass
+class _Setup:
+    frames: list
+    R: np.ndarray           # R_body_paper
+    sigma_flow: float       # 1/s
+    dt: np.ndarray          # (K,), interval to the previous flow; dt[0] = nominal
+    params: GraphParameters
+
+
+def _validate(flows, camera):
+    flows = list(flows)
+    if not flows:
+        raise ValueError("no flows to estimate from")
+    if not all(isinstance(f, FrameFlow) for f in flows):
+        raise TypeError("flows must be a sequence of vgraph.flow.FrameFlow")
+    for name in ("fx", "fy", "R_body_paper"):
+        if not hasattr(camera, name):
+            raise TypeError(f"camera must be a datasets.camera.CameraModel (no {name!r})")
+    t = np.array([f.t_s for f in flows], dtype=float)
+    if not np.all(np.isfinite(t)):
+        raise ValueError("flow times t_s must be finite")
+    if len(t) > 1 and not np.all(np.diff(t) > 0):
+        raise ValueError("flow times t_s must be strictly increasing")
+    return flows, t
+
+
+def _prepare(flows, camera, params):
+    flows, t = _validate(flows, camera)
+    # The tracker's frame interval: flows normally come one per frame.
+    dt_nominal = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / 30.0
+    focal = 0.5 * (float(camera.fx) + float(camera.fy))
+    sigma_flow = params.pixel_noise_px / focal / (np.sqrt(2.0) * dt_nominal)
+    dt = np.concatenate([[dt_nominal], np.diff(t)])
+    frames = []
+    for k, flow in enumerate(flows):
+        finite = (np.isfinite(flow.mu) & np.isfinite(flow.nu) & np.isfinite(flow.mu_dot)
+                  & np.isfinite(flow.nu_dot))
+        usable = flow.subset(np.flatnonzero(finite))
+        ok = len(usable) >= params.min_features
+        if ok:
+            usable = usable.subset(_select_features(usable, params.max_features))
+        frames.append(_Frame(k, float(flow.t_s), usable, ok))
+    return _Setup(frames, camera.R_body_paper, sigma_flow, dt, params)
+
+
+# --------------------------------------------------------------------------- initial values
+
+def _nominal_direction(R):
+    """Camera-axis direction of the body x axis (flight at alpha = beta = 0)."""
+    return R.T @ np.array([1.0, 0.0, 0.0])
+
+
+def _frame_solver_guess(frame, R):
+    """(omega_body, t_cam) from the per-frame J3 solve, or None."""
+    solve = _optional("vgraph.frame_solvers", "solve_j3_rates")
+    if solve is None or not frame.ok:
+        return None
+    try:
+        omega_cam, t_cam, _ = solve(frame.flow)
+    except (ValueError, np.linalg.LinAlgError, RuntimeError):
+        return None
+    omega_cam, t_cam = np.asarray(omega_cam, float), np.asarray(t_cam, float)
+    if not (np.all(np.isfinite(omega_cam)) and np.all(np.isfinite(t_cam))
+            and np.linalg.norm(t_cam) > 0):
+        return None
+    f = frame.flow
+    if np.sum(expansion(f.mu, f.nu, f.mu_dot, f.nu_dot, omega_cam, t_cam)) < 0:
+        t_cam = -t_cam  # the mirror solution of Eq. 38: flow must stream away from the FOE
+    return R @ omega_cam, t_cam / np.linalg.norm(t_cam)
+
+
+def _frame_losses(frame, setup, omega_body, t_cam):
+    """Stage one's robust loss of every feature of a frame at (omega_body, t_cam), shape (N,)."""
+    f, p = frame.flow, setup.params
+    e = foe_residual(f.mu, f.nu, f.mu_dot, f.nu_dot, setup.R.T @ omega_body, t_cam, whiten=True)
+    return gf.robust_loss(e / setup.sigma_flow, p.robust_kernel, p.robust_threshold)
+
+
+def _refined_guess(frame, setup, omega0, t0):
+    """(omega_body, t_cam) of the frame alone, by Levenberg-Marquardt from (omega0, t0)."""
+    p = setup.params
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    f = frame.flow
+    graph.add(gf.rates_foe_frame_factor(W(0), T(0), f.mu, f.nu, f.mu_dot, f.nu_dot, setup.R,
+                                        setup.sigma_flow, p.robust_kernel, p.robust_threshold))
+    graph.add(gtsam.PriorFactorVector(W(0), omega0,
+                                      gtsam.noiseModel.Isotropic.Sigma(3, p.initial_rate_sigma)))
+    values.insert(W(0), omega0)
+    values.insert(T(0), gtsam.Unit3(t0))
+    try:
+        result = _lm(graph, values, p)
+    except RuntimeError:
+        return omega0, t0
+    omega, t = result.atVector(W(0)), result.atUnit3(T(0)).point3()
+    if np.sum(expansion(f.mu, f.nu, f.mu_dot, f.nu_dot, setup.R.T @ omega, t)) < 0:
+        t = -t  # the mirror solution of Eq. 38
+    return omega, t
+
+
+def _initial_guess(frame, setup, previous, first=False):
+    """(omega_body, t_cam) to start frame ``frame`` from.
+
+    Candidates: the per-frame J3 solve (if present and enabled) and ``previous`` (the previous
+    frame's estimate or guess); on the ``first`` frame with features also the frame solved alone
+    from the nominal guess (level flight along the body x axis), since there is no previous
+    estimate. The candidate of least robust cost wins: J3's FOE-plane solve can fail where the
+    FOE is at infinity (a side-looking camera), the sphere does not.
+    """
+    candidates = [previous]
+    if setup.params.use_frame_solver:
+        guess = _frame_solver_guess(frame, setup.R)
+        if guess is not None:
+            candidates.append(guess)
+    if not frame.ok:
+        return candidates[-1]
+    if first:
+        candidates.append(_refined_guess(frame, setup, *previous))
+    losses = [_frame_losses(frame, setup, w, t) for w, t in candidates]
+    costs = [float(np.sum(x)) for x in losses]
+    best = int(np.argmin(costs))
+    omega, t = candidates[best]
+    if np.median(losses[best]) > REFINE_MEDIAN_LOSS:
+        # no candidate explains most features: solve the frame alone from the best one
+        refined = _refined_guess(frame, setup, omega, t)
+        if float(np.sum(_frame_losses(frame, setup, *refined))) < costs[best]:
+            omega, t = refined
+    # Eq. 38 cannot tell t from -t. After the first frame, continuity decides (the direction
+    # moves little between frames; expansion needs good rates and fails as t3 -> 0).
+    if not first and np.dot(t, previous[1]) < 0:
+        t = -t
+    return omega, t
+
+
+# --------------------------------------------------------------------------- factors
+
+def _rates_factors(frame, setup, t_ref):
+    """Stage-one feature factors of one frame (list)."""
+    p, f, R = setup.params, frame.flow, setup.R
+    if p.whitened:
+        sigma = setup.sigma_flow
+    else:
+        # Raw Eq. 38: noise ~ sigma_flow * |t3| * distance to the FOE; one sigma per frame.
+        g = np.hypot(f.mu * t_ref[2] - t_ref[0], f.nu * t_ref[2] - t_ref[1])
+        sigma = setup.sigma_flow * float(np.sqrt(np.mean(g * g)))
+    if p.layout == "frame":
+        return [gf.rates_foe_frame_factor(W(frame.k), T(frame.k), f.mu, f.nu, f.mu_dot, f.nu_dot,
+                                          R, sigma, p.robust_kernel, p.robust_threshold,
+                                          p.whitened)]
+    noise = gf.noise_model(sigma, p.robust_kernel, p.robust_threshold)
+    return [gf.rates_foe_factor(W(frame.k), T(frame.k), f.mu[i], f.nu[i], f.mu_dot[i],
+                                f.nu_dot[i], R, noise, p.whitened) for i in range(len(f))]
+
+
+def _wind_features(frame, setup, omega_body):
+    """Stage two's features and a linear direction fit from them.
+
+    Returns
+    -------
+    (mu, nu, mu_T, nu_T) : arrays, shape (M,)
+        The ``max_wind_features`` features of largest translational flow (parallax), with the
+        rotational flow of ``omega_body`` removed.
+    t_fit : array, shape (3,) or None
+        ``vgraph.parallax.fit_foe``'s inverse-variance direction (paper camera axes), if that
+        module is present and the fit succeeds.
+    """
+    f = frame.flow
+    mu_T, nu_T, _ = translational_flow_estimate(f.mu, f.nu, f.mu_dot, f.nu_dot,
+                                                setup.R.T @ omega_body)
+    keep = setup.params.max_wind_features
+    fit_foe = _optional("vgraph.parallax", "fit_foe")
+    if fit_foe is not None:
+        t_fit, info = fit_foe(f.mu, f.nu, mu_T, nu_T, keep=min(keep, len(f)),
+                              weight="inverse_variance")
+        order = info["index"]
+        if info["status"] != "ok":
+            t_fit = None
+    if fit_foe is None or len(order) == 0:
+        order = np.argsort(-np.hypot(mu_T, nu_T), kind="stable")[:keep]
+        t_fit = None
+    return (f.mu[order], f.nu[order], mu_T[order], nu_T[order]), t_fit
+
+
+def _wind_factors(frame, setup, features, t_ref):
+    """Stage-two feature factors of one frame (list)."""
+    p, R = setup.params, setup.R
+    mu, nu, mu_T, nu_T = features
+    if p.whitened:
+        sigma = setup.sigma_flow
+    else:
+        g = np.hypot(mu * t_ref[2] - t_ref[0], nu * t_ref[2] - t_ref[1])
+        sigma = setup.sigma_flow * float(np.sqrt(np.mean(g * g)))
+    if p.layout == "frame":
+        return [gf.wind_angle_frame_factor(A(frame.k), mu, nu, mu_T, nu_T, R, sigma,
+                                           p.robust_kernel, p.robust_threshold, p.whitened)]
+    noise = gf.noise_model(sigma, p.robust_kernel, p.robust_threshold)
+    return [gf.wind_angle_factor(A(frame.k), mu[i], nu[i], mu_T[i], nu_T[i], R, noise, p.whitened)
+            for i in range(len(mu))]
+
+
+def _rate_walk(k, setup):
+    sigma = np.sqrt(setup.params.rate_psd * setup.dt[k])
+    return gtsam.BetweenFactorVector(W(k - 1), W(k), np.zeros(3),
+                                     gtsam.noiseModel.Isotropic.Sigma(3, sigma))
+
+
+def _angle_walk(k, setup):
+    sigma = np.sqrt(setup.params.wind_angle_psd * setup.dt[k])
+    return gtsam.BetweenFactorVector(A(k - 1), A(k), np.zeros(2),
+                                     gtsam.noiseModel.Isotropic.Sigma(2, sigma))
+
+
+def _direction_walk(k_prev, k, setup):
+    t_prev, t_k = setup.frames[k_prev].t_s, setup.frames[k].t_s
+    return gf.direction_between_factor(T(k_prev), T(k),
+                                       np.sqrt(setup.params.wind_angle_psd * (t_k - t_prev)))
+
+
+def _angles_of_direction(t_cam, R):
+    alpha, beta = wind_angles_from_velocity(R @ np.asarray(t_cam, dtype=float))
+    return np.array([float(alpha), float(beta)])
+
+
+class _StageOne:
+    """Builds stage one's factors and initial values frame by frame (shared by all modes)."""
+
+    def __init__(self, setup):
+        self.setup = setup
+        self.previous = (np.zeros(3), _nominal_direction(setup.R))
+        self.last_direction_k = None
+
+    def frame(self, k, max_direction_gap_s=np.inf):
+        """(graph, values, keys) adding frame ``k``."""
+        setup, frame = self.setup, self.setup.frames[k]
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        omega0, t0 = _initial_guess(frame, setup, self.previous,
+                                    first=self.last_direction_k is None)
+        values.insert(W(k), omega0)
+        keys = [W(k)]
+        if k == 0:
+            graph.add(gtsam.PriorFactorVector(
+                W(0), omega0, gtsam.noiseModel.Isotropic.Sigma(3, setup.params.initial_rate_sigma)))
+        else:
+            graph.add(_rate_walk(k, setup))
+        if frame.ok:
+            values.insert(T(k), gtsam.Unit3(t0))
+            keys.append(T(k))
+            for factor in _rates_factors(frame, setup, t0):
+                graph.add(factor)
+            j = self.last_direction_k
+            if j is not None and frame.t_s - setup.frames[j].t_s < max_direction_gap_s:
+                graph.add(_direction_walk(j, k, setup))
+            self.last_direction_k = k
+        self.previous = (omega0, t0)
+        return graph, values, keys
+
+    def update_previous(self, omega_body, t_cam):
+        """Next frame's fallback initial values: the latest estimate."""
+        self.previous = (np.asarray(omega_body, float), np.asarray(t_cam, float))
+
+
+class _StageTwo:
+    """Builds stage two's factors and initial values frame by frame."""
+
+    def __init__(self, setup):
+        self.setup = setup
+        self.previous = _angles_of_direction(_nominal_direction(setup.R), setup.R)
+
+    def frame(self, k, omega_body, t_cam):
+        """(graph, values, keys) adding frame ``k`` with stage one's rates and direction.
+
+        The initial angles come from the parallax step's linear fit if there is one, else from
+        stage one's direction ``t_cam`` (None for a prior-only frame: the previous angles).
+        """
+        setup, frame = self.setup, self.setup.frames[k]
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        features, t_fit = (_wind_features(frame, setup, omega_body) if frame.ok
+                           else (None, None))
+        if t_fit is not None and t_cam is not None and np.dot(t_fit, t_cam) < 0.9:
+            t_fit = None  # a poor linear fit (e.g. an outlier line): keep stage one's direction
+        t0 = t_fit if t_fit is not None else t_cam
+        a0 = _angles_of_direction(t0, setup.R) if t0 is not None else self.previous
+        values.insert(A(k), a0)
+        if k == 0:
+            graph.add(gtsam.PriorFactorVector(
+                A(0), a0, gtsam.noiseModel.Isotropic.Sigma(2, setup.params.initial_angle_sigma)))
+        else:
+            graph.add(_angle_walk(k, setup))
+        if frame.ok:
+            t_ref = t0 if t0 is not None else setup.R.T @ _direction(a0)
+            for factor in _wind_factors(frame, setup, features, t_ref):
+                graph.add(factor)
+        self.previous = a0
+        return graph, values, [A(k)]
+
+    def update_previous(self, angles):
+        self.previous = np.asarray(angles, float)
+
+
+def _direction(angles):
+    return velocity_direction_from_wind_angles(angles[0], angles[1])
+
+
+# --------------------------------------------------------------------------- output
+
+def _sigmas(cov_fn, key, n):
+    try:
+        cov = np.asarray(cov_fn(key), dtype=float)
+        return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except RuntimeError:
+        return np.full(n, np.nan)
+
+
+def _estimate(frame, omega, sig_omega, angles, sig_angles):
+    return FrameEstimate(t_s=frame.t_s, omega=np.asarray(omega, float).copy(),
+                         alpha=float(angles[0]), beta=float(angles[1]),
+                         sigma_omega=np.asarray(sig_omega, float).copy(),
+                         sigma_alpha=float(sig_angles[0]), sigma_beta=float(sig_angles[1]),
+                         n_features=len(frame.flow) if frame.ok else 0,
+                         status="ok" if frame.ok else STATUS_PRIOR_ONLY)
+
+
+def _progress(iterable, progress, desc, total=None):
+    return tqdm(iterable, desc=desc, total=total, disable=not progress, file=sys.stderr,
+                leave=False)
+
+
+def _merge(graph, values, parts):
+    for g, v, _ in parts:
+        graph.push_back(g)
+        values.insert(v)
+
+
+def _lm(graph, values, params):
+    lm = gtsam.LevenbergMarquardtParams()
+    lm.setMaxIterations(int(params.max_iterations))
+    # 1e-6 of the cost is far below the noise; tighter tolerances only add damped retries.
+    lm.setRelativeErrorTol(LM_RELATIVE_ERROR_TOL)
+    lm.setAbsoluteErrorTol(1e-12)
+    return gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
+
+
+def _marginals(graph, result):
+    try:
+        return gtsam.Marginals(graph, result)
+    except RuntimeError:
+        return None
+
+
+class _GraphEstimator:
+    """Common interface: ``estimate(flows, camera, progress=False) -> list[FrameEstimate]``."""
+
+    def __init__(self, params=None, **overrides):
+        params = GraphParameters() if params is None else params
+        if not isinstance(params, GraphParameters):
+            raise TypeError("params must be a GraphParameters")
+        self.params = replace(params, **overrides) if overrides else params
+
+    def estimate(self, flows, camera, progress=False):
+        """Rates and wind-axis angles at every flow.
+
+        Parameters
+        ----------
+        flows : sequence of FrameFlow
+            One per frame, times strictly increasing.
+        camera : datasets.camera.CameraModel
+            Focal length (for the noise) and mount.
+        progress : bool
+            Progress bar on stderr.
+
+        Returns
+        -------
+        list of FrameEstimate
+            One per flow, in order; body axes. Status ``ok`` or ``prior_only``.
+        """
+        setup = _prepare(flows, camera, self.params)
+        return self._run(setup, progress)
+
+
+class SmootherEstimator(_GraphEstimator):
+    """Offline smoother: batch Levenberg-Marquardt over the whole log, both stages."""
+
+    def _run(self, setup, progress):
+        K = len(setup.frames)
+        one = _StageOne(setup)
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        _merge(graph, values, (one.frame(k) for k in _progress(range(K), progress, "rates graph")))
+        result = _lm(graph, values, setup.params)
+        marg = _marginals(graph, result)
+        omegas = [result.atVector(W(k)) for k in range(K)]
+        dirs = [result.atUnit3(T(k)).point3() if setup.frames[k].ok else None for k in range(K)]
+        two = _StageTwo(setup)
+        graph2, values2 = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        _merge(graph2, values2, (two.frame(k, omegas[k], dirs[k])
+                                 for k in _progress(range(K), progress, "wind-angle graph")))
+        result2 = _lm(graph2, values2, setup.params)
+        marg2 = _marginals(graph2, result2)
+        out = []
+        for k, frame in enumerate(setup.frames):
+            s_w = _sigmas(marg.marginalCovariance, W(k), 3) if marg else np.full(3, np.nan)
+            s_a = _sigmas(marg2.marginalCovariance, A(k), 2) if marg2 else np.full(2, np.nan)
+            out.append(_estimate(frame, omegas[k], s_w, result2.atVector(A(k)), s_a))
+        return out
+
+
+def _isam2_params(params):
+    p = gtsam.ISAM2Params()
+    p.setRelinearizeThreshold(float(params.relinearize_threshold))
+    p.relinearizeSkip = 1
+    return p
+
+
+def _extra_updates(k, params):
+    """Extra iSAM2 iterations after adding frame ``k``: more at the start, whose initial values
+    are only the nominal guess (each update is one Gauss-Newton step on the affected keys)."""
+    return params.isam2_iterations - 1 + (FIRST_FRAME_EXTRA_UPDATES if k == 0 else 0)
+
+
+class IncrementalEstimator(_GraphEstimator):
+    """``gtsam.ISAM2`` fed one frame at a time; returns the final (smoothed) estimates."""
+
+    def _run(self, setup, progress):
+        K, p = len(setup.frames), setup.params
+        isam = gtsam.ISAM2(_isam2_params(p))
+        one = _StageOne(setup)
+        for k in _progress(range(K), progress, "iSAM2 rates"):
+            graph, values, keys = one.frame(k)
+            isam.update(graph, values)
+            for _ in range(_extra_updates(k, p)):
+                isam.update()
+            est = isam.calculateEstimate()
+            t_k = est.atUnit3(T(k)).point3() if setup.frames[k].ok else one.previous[1]
+            one.update_previous(est.atVector(W(k)), t_k)
+        result = isam.calculateEstimate()
+        omegas = [result.atVector(W(k)) for k in range(K)]
+        dirs = [result.atUnit3(T(k)).point3() if setup.frames[k].ok else None for k in range(K)]
+        isam2 = gtsam.ISAM2(_isam2_params(p))
+        two = _StageTwo(setup)
+        for k in _progress(range(K), progress, "iSAM2 wind angles"):
+            graph, values, _ = two.frame(k, omegas[k], dirs[k])
+            isam2.update(graph, values)
+            for _ in range(_extra_updates(k, p)):
+                isam2.update()
+        result2 = isam2.calculateEstimate()
+        out = []
+        for k, frame in enumerate(setup.frames):
+            out.append(_estimate(frame, omegas[k], _sigmas(isam.marginalCovariance, W(k), 3),
+                                 result2.atVector(A(k)),
+                                 _sigmas(isam2.marginalCovariance, A(k), 2)))
+        return out
+
+
+class FixedLagEstimator(_GraphEstimator):
+    """Causal sliding-window smoother (``gtsam.IncrementalFixedLagSmoother``).
+
+    The estimate reported at frame ``k`` is the window's estimate of frame ``k`` right after
+    frame ``k`` was added: it never uses later frames.
+
+    Parameters
+    ----------
+    lag_s : float
+        Window length, s; variables older than this are marginalised out.
+    params : GraphParameters, optional
+    **overrides
+        Fields of :class:`GraphParameters` to change.
+    """
+
+    def __init__(self, lag_s=1.0, params=None, **overrides):
+        super().__init__(params, **overrides)
+        if not (np.isfinite(lag_s) and lag_s > 0):
+            raise ValueError(f"lag_s must be positive and finite, got {lag_s!r}")
+        self.lag_s = float(lag_s)
+
+    def _run(self, setup, progress):
+        K, p = len(setup.frames), setup.params
+        if K > 1 and self.lag_s <= float(np.max(setup.dt[1:])):
+            raise ValueError(f"lag_s = {self.lag_s} s must exceed the largest interval between "
+                             f"flows ({float(np.max(setup.dt[1:])):.3g} s)")
+        s1 = gtsam.IncrementalFixedLagSmoother(self.lag_s, _isam2_params(p))
+        s2 = gtsam.IncrementalFixedLagSmoother(self.lag_s, _isam2_params(p))
+        one, two = _StageOne(setup), _StageTwo(setup)
+        out = []
+        for k in _progress(range(K), progress, "fixed-lag"):
+            frame = setup.frames[k]
+            # Only link directions still inside the window (older ones are marginalised).
+            graph, values, keys = one.frame(k, max_direction_gap_s=0.5 * self.lag_s)
+            s1.update(graph, values, {key: frame.t_s for key in keys})
+            for _ in range(_extra_updates(k, p)):
+                s1.update()
+            est = s1.calculateEstimate()
+            omega = est.atVector(W(k))
+            t_k = est.atUnit3(T(k)).point3() if frame.ok else None
+            one.update_previous(omega, t_k if t_k is not None else one.previous[1])
+            graph2, values2, keys2 = two.frame(k, omega, t_k)
+            s2.update(graph2, values2, {key: frame.t_s for key in keys2})
+            for _ in range(_extra_updates(k, p)):
+                s2.update()
+            angles = s2.calculateEstimate().atVector(A(k))
+            two.update_previous(angles)
+            out.append(_estimate(frame, omega, _sigmas(s1.marginalCovariance, W(k), 3), angles,
+                                 _sigmas(s2.marginalCovariance, A(k), 2)))
+        return out
+
+
+#: Estimator class of each mode name used by the pipeline and the CLI.
+ESTIMATORS = {"smoother": SmootherEstimator, "isam2": IncrementalEstimator,
+              "fixed-lag": FixedLagEstimator}
