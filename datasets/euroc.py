@@ -41,7 +41,7 @@ import yaml
 
 from datasets.camera import CameraModel
 from datasets.flightlog import LogFormatError, write_camera, write_truth
-from datasets.render import write_frames
+from datasets.flightlog import write_frames
 from factors import frames as axes
 
 @dataclass

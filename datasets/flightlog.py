@@ -11,6 +11,9 @@ A log directory holds
     pixels in OpenCV's convention, distorted as the camera saw them.
 ``truth.csv`` (optional)
     At least ``t_s,p_rad_s,q_rad_s,r_rad_s,alpha_rad,beta_rad``; extra columns are kept.
+``frames.csv`` and ``frames/`` (optional: a log with camera images)
+    Header ``frame,t_s,file``; one row per image, frames and times strictly increasing, ``file``
+    the image's path relative to the log directory (``frames/000000.png``, ...).
 ``estimates.csv`` (written by estimators)
     ``t_s``, the five estimates, optional ``sigma_*`` columns (see
     :data:`vgraph.results.ESTIMATE_COLUMNS`), optional ``n_features``, and ``status`` (a word:
@@ -41,6 +44,7 @@ CAMERA_FILE = "camera.yaml"
 TRACKS_FILE = "tracks.csv"
 TRUTH_FILE = "truth.csv"
 ESTIMATES_FILE = "estimates.csv"
+FRAMES_FILE = "frames.csv"
 
 #: Required columns of ``tracks.csv``, in file order.
 TRACK_COLUMNS = ("frame", "t_s", "track_id", "x_px", "y_px")
@@ -57,6 +61,10 @@ ESTIMATE_SIGMA_COLUMNS = ("sigma_p_rad_s", "sigma_q_rad_s", "sigma_r_rad_s",
 #: Column order ``write_estimates`` uses for the columns it knows.
 ESTIMATE_FILE_COLUMNS = (("t_s",) + ESTIMATE_VALUE_COLUMNS + ESTIMATE_SIGMA_COLUMNS
                          + ("n_features", "status"))
+
+#: Columns of ``frames.csv``, in file order: frame number, time (s), image file relative to the
+#: log directory.
+FRAME_COLUMNS = ("frame", "t_s", "file")
 
 _CAMERA_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "distortion", "R_body_camera",
                 "trim_speed_m_s")
@@ -525,6 +533,90 @@ def write_estimates(path, estimates):
     table = {**estimates, **_validate_estimates(where, estimates)}
     names = [c for c in ESTIMATE_FILE_COLUMNS if c in estimates]
     _write_csv(path, names + _extra_names(estimates, ESTIMATE_FILE_COLUMNS), table)
+
+
+# --------------------------------------------------------------------------------------------
+# Frames (camera images)
+
+
+def _frame_files(where, files):
+    """File names of a frames table as an object array of non-empty str."""
+    out = np.array([str(f).strip() for f in np.asarray(files, dtype=object).tolist()],
+                   dtype=object)
+    for i, f in enumerate(out):
+        if not f:
+            raise LogFormatError(f"{where(i)}: empty file name")
+    return out
+
+
+def _validate_frames(where, cols, check_order=True):
+    """Checked frames table; ``check_order`` also demands strictly increasing frames and times."""
+    frame = _check_int(where, "frame", cols["frame"])
+    t = np.asarray(cols["t_s"], dtype=float)
+    _check_finite(where, "t_s", t)
+    files = _frame_files(where, cols["file"])
+    if check_order:
+        for name, x in (("frame", frame), ("t_s", t)):
+            bad = np.diff(x) <= 0
+            if bad.any():
+                i = int(np.argmax(bad)) + 1
+                raise LogFormatError(f"{where(i)}: {name} must be strictly increasing, got "
+                                     f"{x[i]!r} after {x[i - 1]!r}")
+    return {"frame": frame, "t_s": t, "file": files}
+
+
+def read_frames(path):
+    """Read ``frames.csv``, the index of a log's camera images.
+
+    Parameters
+    ----------
+    path : str or path
+
+    Returns
+    -------
+    frames : dict of str -> array, shape (F,)
+        ``frame`` (int64, strictly increasing), ``t_s`` (s, strictly increasing), ``file``
+        (object array of str, as written: relative to the directory of ``path``).
+
+    Raises
+    ------
+    LogFormatError
+        Missing file, wrong header, no rows, wrong field counts, non-numeric or non-finite
+        values, negative or non-integer frame, empty file name, frames or times not strictly
+        increasing.
+    """
+    path = os.fspath(path)
+    # A word column: the csv-module path keeps every value as written.
+    header, cols, lines = _read_csv(path, fast=False)
+    where = _Where(path, lines)
+    if header != list(FRAME_COLUMNS):
+        raise LogFormatError(f"{where.header()}: header must be {','.join(FRAME_COLUMNS)}, "
+                             f"got {','.join(header)}")
+    if len(lines) == 0:
+        raise LogFormatError(f"{path}: no frames")
+    num = {"frame": _to_float(where, "frame", cols["frame"]),
+           "t_s": _to_float(where, "t_s", cols["t_s"]), "file": cols["file"]}
+    return _validate_frames(where, num)
+
+
+def write_frames(path, frames):
+    """Write a frames table (see :func:`read_frames`) as ``frames.csv``.
+
+    The writer checks what a well-formed file needs (the three columns of one length, integer
+    frames >= 0, finite times, non-empty file names without commas, quotes or newlines); order
+    is checked by :func:`read_frames`, so a log with out-of-order frames can be written and is
+    then rejected on reading, naming the line.
+
+    Parameters
+    ----------
+    path : str or path
+    frames : dict
+        ``frame`` (int), ``t_s`` (s), ``file`` (str, relative to the file's directory).
+    """
+    path = os.fspath(path)
+    where = _writer_where(path, frames, FRAME_COLUMNS)
+    checked = _validate_frames(where, frames, check_order=False)
+    _write_csv(path, list(FRAME_COLUMNS), checked)
 
 
 # --------------------------------------------------------------------------------------------

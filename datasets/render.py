@@ -30,6 +30,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+# frames.csv is a log-format file: its reader and writer live in flightlog (re-exported here for
+# callers that import them from this module).
+from datasets.flightlog import write_frames
+
 _TILE_PX = 16
 _SKY_ZENITH = 0.62          # grey levels in [0, 1]
 _SKY_HORIZON = 0.86
@@ -48,9 +52,6 @@ _SKY_RGB_HORIZON = np.array([0.78, 0.85, 0.95])
 #: Corner pairs of the 12 box edges, corners numbered as in ``CityRenderer._box_corners``
 #: (bit 2: north, bit 1: east, bit 0: down).
 _EDGES = np.array([[i, i | bit] for i in range(8) for bit in (1, 2, 4) if not i & bit])
-
-#: ``frames.csv`` columns: frame number, time (s), image file relative to the log directory.
-FRAME_COLUMNS = ("frame", "t_s", "file")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -623,79 +624,3 @@ def render_frames(camera, city, truth, out_dir, progress=False, **options):
              "file": np.array(files, dtype=object)}
     write_frames(out_dir / "frames.csv", table)
     return table
-
-
-# ---------------------------------------------------------------------------------------------
-# frames.csv
-
-
-def write_frames(path, table):
-    """Write a frames table (``frame,t_s,file``) as CSV.
-
-    Parameters
-    ----------
-    path : path
-    table : table
-        ``frame`` (int), ``t_s`` (s), ``file`` (str, relative to the file's directory).
-    """
-    frame = np.asarray(table["frame"]).astype(int)
-    t = np.asarray(table["t_s"], dtype=float)
-    files = [str(f) for f in table["file"]]
-    if not (len(frame) == len(t) == len(files)):
-        raise ValueError("frames table columns differ in length")
-    bad = [f for f in files if "," in f or "\n" in f]
-    if bad:
-        raise ValueError(f"frame file names must not contain commas or newlines: {bad[0]!r}")
-    with open(path, "w", newline="\n") as fh:
-        fh.write(",".join(FRAME_COLUMNS) + "\n")
-        for k, tk, f in zip(frame, t, files):
-            fh.write(f"{int(k):d},{float(tk)!r},{f}\n")
-
-
-def _frames_error(path, problem):
-    try:
-        from datasets.flightlog import LogFormatError
-    except ImportError:          # pragma: no cover - flightlog is part of the package
-        LogFormatError = ValueError
-    return LogFormatError(f"{path}: {problem}")
-
-
-def read_frames(path):
-    """Read ``frames.csv``.
-
-    Returns
-    -------
-    frames : table
-        ``frame`` (int), ``t_s`` (float, strictly increasing), ``file`` (str, as written: relative
-        to the directory of ``path``).
-
-    Raises
-    ------
-    LogFormatError
-        Missing file, wrong header, unparsable rows, non-increasing times.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise _frames_error(path, "no such file")
-    lines = path.read_text().splitlines()
-    if not lines or [h.strip() for h in lines[0].split(",")] != list(FRAME_COLUMNS):
-        raise _frames_error(path, f"header must be {','.join(FRAME_COLUMNS)!r}")
-    frame, t, files = [], [], []
-    for n, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        parts = line.split(",")
-        if len(parts) != 3:
-            raise _frames_error(path, f"line {n}: expected 3 fields, got {len(parts)}")
-        try:
-            frame.append(int(parts[0]))
-            t.append(float(parts[1]))
-        except ValueError:
-            raise _frames_error(path, f"line {n}: frame must be an integer and t_s a number")
-        files.append(parts[2].strip())
-    t = np.array(t, dtype=float)
-    if len(t) == 0:
-        raise _frames_error(path, "no frames")
-    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-        raise _frames_error(path, "t_s must be finite and strictly increasing")
-    return {"frame": np.array(frame, dtype=int), "t_s": t, "file": np.array(files, dtype=object)}

@@ -5,7 +5,7 @@ import pytest
 
 from datasets.euroc import import_euroc, read_euroc_camera, read_sensor_yaml
 from datasets.flightlog import LogFormatError, read_camera
-from datasets.render import read_frames
+from datasets.flightlog import read_frames
 
 # cam0 of EuRoC's MH_01_easy, as shipped (OpenCV's YAML directive included).
 CAM0_YAML = """%YAML:1.0

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from datasets.camera import CameraModel
+from datasets.flightlog import read_frames, write_frames
 from datasets.render import (CityRenderer, R_ned_body_from_euler, cell_noise, pulse_train,
-                             read_frames, render_frame, render_frames, write_frames)
+                             render_frame, render_frames)
 
 
 @dataclass

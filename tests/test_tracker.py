@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from datasets.camera import CameraModel
-from datasets.flightlog import read_tracks, write_camera, write_tracks
-from datasets.render import write_frames
+from datasets.flightlog import read_tracks, write_camera, write_frames, write_tracks
 from vgraph.tracker import EXACT_TRACKS_FILE, FeatureTracker, track_frames, track_log
 
 W, H = 320, 240

@@ -337,8 +337,7 @@ def track_log(log_dir, max_features=300, progress=False, **options):
     -------
     tracks : table, as written
     """
-    from datasets.flightlog import LogFormatError, write_tracks
-    from datasets.render import read_frames
+    from datasets.flightlog import LogFormatError, read_frames, write_tracks
 
     log_dir = Path(log_dir)
     frames = read_frames(log_dir / "frames.csv")
