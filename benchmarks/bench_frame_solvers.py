@@ -5,6 +5,14 @@ axis), 150 m/s with random alpha, beta, nose camera, flow noise equivalent to 0.
 BLAS is pinned to one thread so the figures are single-core.
 
     .venv/bin/python benchmarks/bench_frame_solvers.py [--frames 600] [--features 100]
+
+``--paper`` instead solves the simulated paper flight (noise-free and 0.5 px) at per-frame
+feature budgets and prints, per method and budget, the median time per frame, the frames kept
+(``ok``) and flagged ``no_parallax``, the RMS alpha/beta error of the kept frames and the RMS
+rate error of every frame with rates:
+
+    .venv/bin/python benchmarks/bench_frame_solvers.py --paper [--methods j1] \
+        [--budgets 100,200,400,all]
 """
 import os
 
@@ -52,12 +60,58 @@ def time_method(flows, R, method):
     return times, statuses
 
 
+def paper_log(methods, budgets):
+    """Accuracy and time of the per-frame methods on the simulated paper flight per budget."""
+    from datasets.scenario import load_scenario
+    from datasets.simulate import log_from_scene, simulate_scene
+    from vgraph.flow import log_flows
+
+    sc = load_scenario("paper")
+    truth, _, obs = simulate_scene(sc)
+    for noise in (0.0, 0.5):
+        log = log_from_scene(sc, truth, obs, noise_px=noise, seed=0)
+        flows, tr = log_flows(log), log.truth
+        R, trim = log.camera.R_body_paper, log.camera.trim_speed_m_s
+        for method in methods:
+            for budget in budgets:
+                times, est = [], []
+                for f in flows:
+                    t0 = time.perf_counter()
+                    est.append(fs.solve_frame(f, R, method, trim, max_features=budget))
+                    times.append(time.perf_counter() - t0)
+                t = np.array([e.t_s for e in est])
+                ok = np.array([e.status == "ok" for e in est])
+                flagged = sum(e.status == "no_parallax" for e in est)
+
+                def rms(x, col, use):
+                    err = np.array(x)[use] - np.interp(t[use], tr["t_s"], tr[col])
+                    return np.rad2deg(np.sqrt(np.mean(err ** 2)))
+
+                om = np.array([e.omega for e in est])
+                has = np.all(np.isfinite(om), axis=1)
+                rates = [rms(om[:, i], c, has) for i, c in enumerate(("p_rad_s", "q_rad_s",
+                                                                      "r_rad_s"))]
+                print(f"{noise:.1f} px {method} budget {budget or 'all'}: median "
+                      f"{1e3 * np.median(times):.1f} ms/frame, total {sum(times):.1f} s; ok "
+                      f"{ok.sum()}, no_parallax {flagged}; ok-frame RMS alpha "
+                      f"{rms([e.alpha for e in est], 'alpha_rad', ok):.3f} deg, beta "
+                      f"{rms([e.beta for e in est], 'beta_rad', ok):.3f} deg; rates (all "
+                      f"frames) p q r {rates[0]:.3f} {rates[1]:.3f} {rates[2]:.3f} deg/s",
+                      flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=600)
     ap.add_argument("--features", type=int, default=100)
     ap.add_argument("--methods", default="j3,j2,j1")
+    ap.add_argument("--paper", action="store_true", help="the simulated paper flight instead")
+    ap.add_argument("--budgets", default="100,200,400,all")
     args = ap.parse_args()
+    if args.paper:
+        budgets = [None if b == "all" else int(b) for b in args.budgets.split(",")]
+        paper_log(args.methods.split(","), budgets)
+        return
     flows, R = make_frames(args.frames, args.features)
     fs.solve_frame(flows[0], R, "j3")  # warm-up
     print(f"{args.frames} frames x {args.features} features, one thread")

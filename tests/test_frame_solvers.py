@@ -30,14 +30,14 @@ MOUNTS = {
 
 
 def _frame(rng, R_body_camera, n=100, alpha=0.1, beta=-0.05, speed=SPEED, noise=0.0,
-           omega_body=None):
+           omega_body=None, depth_range=(30.0, 1500.0)):
     """A FrameFlow with truth (camera axes: omega, V, inverse depths; body: omega, alpha, beta)."""
     R = frames.body_from_paper(R_body_camera)
     omega_body = rng.normal(scale=0.3, size=3) if omega_body is None else np.asarray(omega_body)
     V_body = speed * frames.velocity_direction_from_wind_angles(alpha, beta)
     omega, V = R.T @ omega_body, R.T @ V_body
     mu, nu = rng.uniform(-0.39, 0.39, n), rng.uniform(-0.58, 0.58, n)
-    depth = rng.uniform(30.0, 1500.0, n)
+    depth = rng.uniform(*depth_range, n)
     md, nd = fm.optical_flow(mu, nu, omega, V, depth)
     md = md + rng.normal(scale=noise, size=n) if noise else md
     nd = nd + rng.normal(scale=noise, size=n) if noise else nd
@@ -186,13 +186,131 @@ def test_parallax_step_with_all_features_reproduces_step_one_foe():
     np.testing.assert_allclose(t2, t1, atol=1e-8)
 
 
-def test_j1_gives_rate_sigmas_others_nan():
+def test_every_method_gives_sigmas():
+    """Rates and wind-angle standard deviations are finite, positive and of the size 0.5 px
+    noise allows (below 0.05 rad/s and 2 deg) for every method, and reach the FrameEstimate."""
     rng = np.random.default_rng(6)
     flow, R, truth = _frame(rng, MOUNTS["nose"], noise=NOISE_05PX)
-    e1 = fs.solve_frame(flow, R, "j1", SPEED)
-    assert np.all(np.isfinite(e1.sigma_omega)) and np.all(e1.sigma_omega > 0)
-    assert np.all(e1.sigma_omega < 0.05)
-    assert np.all(np.isnan(fs.solve_frame(flow, R, "j3").sigma_omega))
+    for method in fs.METHODS:
+        e = fs.solve_frame(flow, R, method, SPEED)
+        assert e.status == "ok"
+        assert np.all(np.isfinite(e.sigma_omega)) and np.all(e.sigma_omega > 0)
+        assert np.all(e.sigma_omega < 0.05)
+        assert 0 < e.sigma_alpha < np.deg2rad(2) and 0 < e.sigma_beta < np.deg2rad(2)
+
+
+def _monte_carlo(method, mount, n_trials, n=60, seed=20, **kw):
+    """Estimates and predicted sigmas over noisy copies of one frame (same features, new noise).
+
+    Returns errors (T, 5) and sigmas (T, 5): p, q, r (rad/s), alpha, beta (rad); statuses."""
+    rng = np.random.default_rng(seed)
+    flow0, R, truth = _frame(np.random.default_rng(seed), MOUNTS[mount], n=n,
+                             omega_body=[0.2, -0.1, 0.15], **kw)
+    err, sig, status = [], [], []
+    for _ in range(n_trials):
+        f = flow0.subset(np.arange(n))
+        f.mu_dot = f.mu_dot + rng.normal(scale=NOISE_05PX, size=n)
+        f.nu_dot = f.nu_dot + rng.normal(scale=NOISE_05PX, size=n)
+        s = fs.solve_frame_details(f, R, method, SPEED, max_wind_sigma_rad=np.inf)
+        a, b = frames.wind_angles_from_velocity(R @ s.t_cam)
+        err.append(np.r_[s.omega_body - truth["omega_body"], a - truth["alpha"],
+                         b - truth["beta"]])
+        sig.append(np.r_[s.sigma_omega, s.sigma_alpha, s.sigma_beta])
+        status.append(s.status)
+    return np.array(err), np.array(sig), status
+
+
+@pytest.mark.parametrize("method", fs.METHODS)
+@pytest.mark.parametrize("mount", ["pitched25", "yawed20rolled"])
+def test_predicted_sigmas_match_monte_carlo(method, mount):
+    """Over 60 noisy copies of a frame (60 features, 0.5 px), the RMS predicted standard
+    deviation of each of p, q, r, alpha, beta is within a factor 1.5 of the empirical spread
+    (standard deviation about the mean: J2/J3 are slightly biased at this noise, which a
+    standard deviation does not describe). Measured ratios 0.75-1.1 (150 trials)."""
+    err, sig, status = _monte_carlo(method, mount, 60)
+    assert set(status) == {"ok"}
+    ratio = np.sqrt(np.mean(sig ** 2, axis=0)) / np.std(err, axis=0)
+    assert np.all(ratio > 1 / 1.5) and np.all(ratio < 1.5), ratio
+
+
+def test_wind_angle_jacobian():
+    for d in ([0.9, 0.1, 0.2], [0.5, -0.6, -0.3]):
+        d = np.asarray(d) / np.linalg.norm(d)
+        num = numericalDerivative11(lambda v: np.array(frames.wind_angles_from_velocity(v)), d)
+        np.testing.assert_allclose(fs._wind_angle_jacobian(d), num, atol=1e-7)
+
+
+@pytest.mark.parametrize("method", fs.METHODS)
+def test_linear_response_matches_resolving(method):
+    """The first-order response of the solution to the measured flow (which every sigma is
+    built from) matches re-solving the frame with each flow component perturbed (GTSAM's
+    numerical derivative; a noise-free frame of 12 features, where Gauss-Newton's response is
+    exact)."""
+    rng = np.random.default_rng(13)
+    flow, R, _ = _frame(rng, MOUNTS["yawed20rolled"], n=12)
+    n = len(flow)
+    sol = fs.solve_frame_details(flow, R, method, SPEED)
+
+    def solve(z):
+        f = FrameFlow(0, 0.0, np.arange(n), flow.mu, flow.nu, z[:n], z[n:])
+        s = fs.solve_frame_details(f, R, method, SPEED, gtol=1e-14, xtol=1e-15,
+                                   max_wind_sigma_rad=np.inf)
+        t = s.t_solver
+        d = (t[0] / t[2], t[1] / t[2]) if method == "j3" else \
+            frames.wind_angles_from_velocity(R @ t)
+        return np.r_[s.omega_cam, d]
+
+    G = sol._response["G"]
+    num = numericalDerivative11(solve, np.r_[flow.mu_dot, flow.nu_dot], 1e-6)
+    np.testing.assert_allclose(G, num, atol=2e-4 * np.abs(num).max())
+
+
+@pytest.mark.parametrize("method", fs.METHODS)
+@pytest.mark.parametrize("n", [30, 100, 1000])
+def test_pure_rotation_with_noise_is_no_parallax(method, n):
+    """No translation, 0.5 px noise: the translational flow is noise alone. However many
+    features (the apparent information of noise grows with their number), every frame is
+    ``no_parallax`` with alpha, beta NaN, and the rates kept (within 5 predicted sigmas)."""
+    rng = np.random.default_rng(14)
+    for _ in range(3):
+        flow, R, truth = _frame(rng, MOUNTS["nose"], n=n, speed=0.0, noise=NOISE_05PX)
+        e = fs.solve_frame(flow, R, method, SPEED)
+        assert e.status == "no_parallax" and np.isnan(e.alpha) and np.isnan(e.beta)
+        assert np.all(np.abs(e.omega - truth["omega_body"]) < 5 * e.sigma_omega)
+
+
+@pytest.mark.parametrize("method", fs.METHODS)
+def test_far_scene_is_no_parallax_near_scene_ok(method):
+    """The paper flight's climb: only background 5-12 km away at 150 m/s (u/d ~ 0.02 /s, below
+    the 0.027 /s flow noise): ``no_parallax``. The same frame with depths 30-1500 m is ``ok``."""
+    rng = np.random.default_rng(15)
+    for _ in range(3):
+        flow, R, truth = _frame(rng, MOUNTS["nose"], n=60, noise=NOISE_05PX,
+                                depth_range=(5000.0, 12000.0))
+        e = fs.solve_frame(flow, R, method, SPEED)
+        assert e.status == "no_parallax" and np.isnan(e.alpha)
+        assert np.all(np.isfinite(e.omega)) and np.all(np.isfinite(e.sigma_omega))
+        flow, R, truth = _frame(rng, MOUNTS["nose"], n=60, noise=NOISE_05PX)
+        assert fs.solve_frame(flow, R, method, SPEED).status == "ok"
+
+
+def test_max_wind_sigma_decides_no_parallax():
+    """A frame whose predicted alpha/beta sigma is s: ok when the limit is above s, no_parallax
+    (same rates and sigmas, alpha and beta NaN) when it is below."""
+    rng = np.random.default_rng(16)
+    flow, R, _ = _frame(rng, MOUNTS["pitched25"], n=40, noise=NOISE_05PX)
+    for method in fs.METHODS:
+        ok = fs.solve_frame(flow, R, method, SPEED, max_wind_sigma_rad=np.inf)
+        s = max(ok.sigma_alpha, ok.sigma_beta)
+        assert ok.status == "ok" and np.isfinite(s)
+        assert fs.solve_frame(flow, R, method, SPEED, max_wind_sigma_rad=1.01 * s).status == "ok"
+        no = fs.solve_frame(flow, R, method, SPEED, max_wind_sigma_rad=0.99 * s)
+        assert no.status == "no_parallax" and np.isnan(no.alpha) and np.isnan(no.beta)
+        np.testing.assert_array_equal(no.omega, ok.omega)
+        np.testing.assert_array_equal(no.sigma_omega, ok.sigma_omega)
+    for bad in (0.0, -1.0, np.nan, "x"):
+        with pytest.raises(ValueError, match="max_wind_sigma_rad"):
+            fs.solve_frame(flow, R, "j3", max_wind_sigma_rad=bad)
 
 
 # ------------------------------------------------------------------ degenerate frames
@@ -335,3 +453,20 @@ def test_solve_log_without_trim_speed():
     flows = [_frame(rng, cam.R_body_camera)[0] for _ in range(2)]
     assert [e.status for e in fs.solve_log(flows, cam, "j2")] == ["no_trim_speed"] * 2
     assert [e.status for e in fs.solve_log(flows, cam, "j3")] == ["ok"] * 2
+
+
+def test_solve_log_default_feature_budget():
+    """``max_features=None`` applies DEFAULT_MAX_FEATURES per method (J1 a budget, J2/J3 all),
+    ``"all"`` keeps every feature, an integer is used as given."""
+    cam = CameraModel.from_fov(trim_speed_m_s=SPEED)
+    rng = np.random.default_rng(17)
+    n = 450
+    flows = [_frame(rng, cam.R_body_camera, n=n, noise=NOISE_05PX)[0]]
+    budget = fs.DEFAULT_MAX_FEATURES["j1"]
+    assert budget is not None and budget < n
+    assert fs.solve_log(flows, cam, "j1")[0].n_features == budget
+    assert fs.solve_log(flows, cam, "j1", max_features="all")[0].n_features == n
+    assert fs.solve_log(flows, cam, "j3")[0].n_features == n
+    assert fs.solve_log(flows, cam, "j3", max_features=50)[0].n_features == 50
+    with pytest.raises(ValueError, match="max_features"):
+        fs.solve_log(flows, cam, "j3", max_features="most")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from factors import flow_model as fm
-from vgraph.parallax import fit_foe
+from vgraph.parallax import fit_foe, foe_sensitivity, tangent_basis
 
 
 def _translational(rng, t, n=60, noise=0.0):
@@ -120,3 +120,47 @@ def test_bad_input():
         fit_foe(mu, nu, mu_T, nu_T, weight="huber")
     with pytest.raises(ValueError, match="non-negative weights"):
         fit_foe(mu, nu, mu_T, nu_T, weight=lambda p: -p)
+
+
+@pytest.mark.parametrize("t_true", [[0.1, -0.2, 1.0], [1.0, 0.5, 0.03]])
+@pytest.mark.parametrize("weight", ["parallax2", "inverse_variance"])
+def test_foe_sensitivity_matches_numerical_derivative(t_true, weight):
+    """``dt = B (K_mu dmu_T + K_nu dnu_T)`` against GTSAM's numerical derivative of fit_foe's
+    direction (noise-free lines, where holding weights and the kept set fixed is exact to
+    first order), in the plane and the homogeneous form."""
+    from gtsam.utils.numerical_derivative import numericalDerivative11
+
+    rng = np.random.default_rng(6)
+    t_true = _unit(t_true)
+    mu, nu, mu_T, nu_T = _translational(rng, t_true, n=30)
+    t, info = fit_foe(mu, nu, mu_T, nu_T, keep=0.5, weight=weight)
+    B, K_mu, K_nu = foe_sensitivity(mu, nu, mu_T, nu_T, t, info)
+    np.testing.assert_allclose(B.T @ B, np.eye(2), atol=1e-12)
+    np.testing.assert_allclose(B.T @ t, 0.0, atol=1e-12)
+    n = mu.size
+    num = numericalDerivative11(
+        lambda z: fit_foe(mu, nu, z[:n], z[n:], keep=0.5, weight=weight)[0],
+        np.r_[mu_T, nu_T], 1e-7)
+    np.testing.assert_allclose(B @ np.hstack([K_mu, K_nu]), num, atol=1e-5 * np.abs(num).max())
+
+
+def test_foe_bias_matches_monte_carlo():
+    """With noisy flow the line fit is pulled towards the features; the predicted first-order
+    shift of the direction matches the mean over 300 noisy copies (noise 0.2 x the median
+    parallax, every feature kept) within a quarter of the shift (measured: 9 %); the shift is
+    at least half the spread, so a zero prediction would fail."""
+    rng = np.random.default_rng(7)
+    t_true = _unit([0.6, 0.3, 1.0])
+    mu, nu, a0, b0 = _translational(rng, t_true, n=40)
+    noise = 0.2 * np.median(np.hypot(a0, b0))
+    B = tangent_basis(t_true)
+    shifts, pred = [], []
+    for _ in range(300):
+        a, b = a0 + rng.normal(scale=noise, size=40), b0 + rng.normal(scale=noise, size=40)
+        t, info = fit_foe(mu, nu, a, b, keep=None)
+        shifts.append(B.T @ t)
+        pred.append(foe_sensitivity(mu, nu, a, b, t, info, sigma_flow=noise)[3])
+    shift, spread = np.mean(shifts, axis=0), np.std(shifts, axis=0)
+    predicted = np.mean(pred, axis=0)
+    assert np.linalg.norm(shift) > 0.5 * np.linalg.norm(spread)
+    assert np.linalg.norm(predicted - shift) < 0.25 * np.linalg.norm(shift)

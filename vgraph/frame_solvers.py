@@ -33,11 +33,31 @@ How each is solved (the minimisers are those of the paper's costs; only the alge
   does. The whitened cost has narrow extra valleys (where the FOE crosses a feature), so LM
   starts from J2's solution and also probes the lowest local minima of a 7.5 deg grid.
 
+Uncertainty (every method, every frame with rates). The flow noise is taken independent per
+feature and component, its variance estimated from the frame's own residuals (the whitened
+Eq. 38 residual, flow perpendicular to the ray from the FOE, over ``N - 5`` degrees of freedom).
+Rates: ``sigma^2 (J^T J)^-1`` of J1's whitened cost; for the unwhitened J2/J3 residuals, whose
+noise grows with the distance from the FOE, its sandwich form ``sigma^2 G G^T`` (``G`` the
+Gauss-Newton response of the solution to the flow); rotated to body axes. Alpha, beta: J2's
+own direction unknowns; J1, J3: the parallax step's direction, which responds to the flow
+directly and through the rates (``T = flow - A omega``), carried to alpha, beta with the
+Jacobian of ``wind_angles_from_velocity``. That linearisation treats the measured translational
+flow as if it were exact in the Jacobian; where it is mostly noise it claims information noise
+does not carry (the claimed sigma then shrinks with the number of features even for pure
+rotation). So the reported sigma is the larger of it and an information bound with that noise
+bias removed (:func:`_wind_sigma_bound`), which is infinite when what is left is not clearly
+(``NULL_INFO_Z`` standard deviations) above what noise alone gives. Checked against Monte-Carlo
+runs (predicted within a factor 1.5 of the spread; measured 0.75-1.1). J2 and J3 (unwhitened
+costs) are also biased by noise; the first-order bias is in ``FrameSolution.bias_wind``
+(diagnostic only: it is neither removed nor used for the status).
+
 Statuses (``FrameEstimate.status``): ``ok``; ``too_few_features`` (fewer than 5 usable
 features); ``no_trim_speed`` (J1/J2 without a trim speed); ``collinear_features`` (all features
-on one image line: the rates are then undetermined); ``no_parallax`` (rates estimated, but the
-translational flow left by them is too small to place the FOE: rates kept, alpha and beta NaN);
-``not_converged`` (LM hit its iteration limit: values kept, not to be trusted).
+on one image line: the rates are then undetermined); ``no_parallax`` (rates and their sigmas
+estimated, but the FOE is not placed: the predicted sigma of alpha or beta exceeds
+``max_wind_sigma_rad`` (default :data:`MAX_WIND_SIGMA_RAD`), or the parallax step finds no
+parallax above ``min_parallax`` or a direction with body ``u <= 0``; alpha and beta NaN, their
+sigmas kept); ``not_converged`` (LM hit its iteration limit: values kept, not to be trusted).
 """
 import sys
 from dataclasses import dataclass, field
@@ -53,12 +73,24 @@ from factors.flow_model import rotational_flow_matrix
 from .feature_selection import select_features
 from .flow import FrameFlow
 from .least_squares import levenberg_marquardt, levenberg_marquardt_normal
-from .parallax import fit_foe
+from .parallax import fit_foe, foe_sensitivity, tangent_basis
 from .results import FrameEstimate
 
 METHODS = ("j1", "j2", "j3")
 #: Five unknowns (three rates, two direction parameters): at least five features.
 MIN_FEATURES = 5
+#: A frame's alpha and beta are reported only if their predicted standard deviations are at most
+#: this, rad (else status ``no_parallax``, rates kept). 3.5 deg, by measurement: pure rotation
+#: with 0.5 px noise came out at >= 4.2 deg (or inf) for 30-1500 features, while the weakest
+#: real-parallax test frames (40 features, depths 30-1500 m, 0.5 px) reach 3.1 deg; on the
+#: simulated paper flight the frames kept have a median sigma of 0.35 deg.
+MAX_WIND_SIGMA_RAD = float(np.deg2rad(3.5))
+#: Direction information is counted only beyond this many standard deviations of what flow
+#: noise alone would show (see :func:`_wind_sigma_bound`).
+NULL_INFO_Z = 2.0
+#: Features closer than this to the FOE (normalised image units, ~6 deg) count less in the
+#: information bound (see :func:`_wind_sigma_bound`).
+BOUND_FOE_RADIUS = 0.1
 
 #: FOE-plane grid for J3: rings at these angles off the optical axis, azimuth counts.
 _J3_RING_DEG = (0.0, 12.0, 24.0, 36.0, 48.0, 60.0, 72.0)
@@ -109,8 +141,18 @@ class FrameSolution:
     alpha, beta : float
         Body wind-axis angles, rad.
     sigma_omega : array, shape (3,)
-        J1 only (its residuals are whitened): Gauss-Newton standard deviations of the body rates
-        with the noise variance estimated from the residuals, rad/s; NaN otherwise.
+        Standard deviations of the body rates, rad/s (see the module docstring).
+    sigma_alpha, sigma_beta : float
+        Predicted standard deviations of alpha, beta, rad; inf where the frame holds no
+        direction information, NaN where no direction was fitted.
+    sigma_flow : float
+        Flow noise estimated from the frame's residuals, 1/s.
+    cov_omega_cam : array, shape (3, 3) or None
+        Covariance of ``omega_cam``, (rad/s)^2.
+    cov_wind : array, shape (2, 2) or None
+        Linearised covariance of (alpha, beta), rad^2 (before the information bound).
+    bias_wind : array, shape (2,)
+        First-order noise bias of (alpha, beta), rad (diagnostic; NaN where not computed).
     inv_depth : array, shape (N,) or None
         J1 only: each feature's inverse depth ``1/d`` at ``|V| = V_trim``, 1/m.
     foe_info : dict or None
@@ -132,12 +174,21 @@ class FrameSolution:
     sigma_omega: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     inv_depth: np.ndarray | None = None
     foe_info: dict | None = None
+    sigma_alpha: float = np.nan
+    sigma_beta: float = np.nan
+    sigma_flow: float = np.nan
+    cov_omega_cam: np.ndarray | None = None
+    cov_wind: np.ndarray | None = None
+    bias_wind: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    _response: dict | None = field(default=None, repr=False)
 
     def to_estimate(self, t_s):
         """The :class:`FrameEstimate` of this solution at time ``t_s``."""
         return FrameEstimate(t_s=float(t_s), omega=np.array(self.omega_body, dtype=float),
                              alpha=float(self.alpha), beta=float(self.beta),
                              sigma_omega=np.array(self.sigma_omega, dtype=float),
+                             sigma_alpha=float(self.sigma_alpha),
+                             sigma_beta=float(self.sigma_beta),
                              n_features=int(self.n_features), status=self.status)
 
 
@@ -295,6 +346,167 @@ def _lm_options(options, max_iter=None):
     return lm
 
 
+# ---------------------------------------------------------------- uncertainty
+
+def _linear_response(residual, x, t, mu, nu, whiten, dt_dp=None):
+    """How the least-squares solution ``x`` (5,) moves with the measured flow, to first order.
+
+    With ``e(x, z)`` the Eq. 38 residuals and ``z = (mu_dot, nu_dot)`` (2N), the minimiser moves
+    by ``dx = G dz``, ``G = -(J^T J)^-1 J^T de/dz`` (Gauss-Newton). ``de_i/d mu_dot_i = g2_i``,
+    ``de_i/d nu_dot_i = -g1_i`` (``g = (mu t3 - t1, nu t3 - t2)``; divided by ``|g|`` when
+    whitened). Also the flow-noise variance, 1/s^2, from the whitened residuals (``e / |g|``,
+    the flow perpendicular to the ray from the FOE) over ``N - 5`` degrees of freedom.
+
+    The unwhitened residual's noise variance, ``sigma^2 |g_i|^2``, depends on the direction:
+    the expected cost gains ``sigma^2 sum |g_i|^2``, which pulls the minimiser by
+    ``-(J^T J)^-1 grad(sigma^2 sum |g_i|^2) / 2`` (first order, ``bias`` (5,), needs ``dt_dp``
+    (3, 2), the direction's Jacobian; zero when whitened: the whitened noise is ``sigma^2``
+    wherever the FOE is).
+
+    Returns a dict: ``G`` (5, 2N), ``H`` (5, 5) ``J^T J``, ``cost``, ``sigma2_flow``, ``dof``,
+    ``bias`` (5,).
+    """
+    e, J = residual(x, True)
+    g1, g2 = mu * t[2] - t[0], nu * t[2] - t[1]
+    gn = np.maximum(np.hypot(g1, g2), 1e-300)
+    if whiten:
+        d_md, d_nd, ew = g2 / gn, -g1 / gn, e
+    else:
+        d_md, d_nd, ew = g2, -g1, e / gn
+    H = J.T @ J
+    dof = e.size - x.size
+    out = {"G": None, "H": H, "cost": float(e @ e), "dof": dof, "sigma2_flow": np.nan}
+    if dof <= 0 or not np.all(np.isfinite(J)):
+        return out
+    try:
+        G = -np.linalg.solve(H, np.hstack([J.T * d_md, J.T * d_nd]))
+    except np.linalg.LinAlgError:
+        return out
+    s2 = float(ew @ ew) / dof
+    bias = np.zeros(x.size)
+    if not whiten and dt_dp is not None:
+        # d|g_i|^2/dt = 2 (-g1, -g2, g1 mu + g2 nu)
+        dN = 2.0 * s2 * np.array([-g1.sum(), -g2.sum(), (g1 * mu + g2 * nu).sum()]) @ dt_dp
+        bias = -0.5 * np.linalg.solve(H, np.r_[np.zeros(x.size - 2), dN])
+    out.update(G=G, sigma2_flow=s2, bias=bias)
+    return out
+
+
+def _wind_angle_jacobian(d):
+    """Jacobian (2, 3) of :func:`factors.frames.wind_angles_from_velocity` at body ``d`` (unit)."""
+    u, v, w = d
+    uw2 = u * u + w * w
+    d_alpha = np.array([-w, 0.0, u]) / uw2
+    d_beta = (np.array([0.0, 1.0, 0.0]) - v * d) / np.sqrt(uw2)
+    return np.vstack([d_alpha, d_beta])
+
+
+def _add_uncertainty(sol, R, mu, nu, mu_T, nu_T):
+    """Fill ``sol``'s covariances: rates always, alpha/beta where ``sol.t_cam`` is set.
+
+    The flow noise is taken independent per feature and component with the variance estimated
+    from the frame's own residuals (:func:`_linear_response`); every covariance is that
+    variance times ``K K^T``, ``K`` the first-order response of the quantity to the flow. For
+    the rates this is ``sigma^2 (J^T J)^-1`` of the whitened cost (J1) or its heteroscedastic
+    (sandwich) form for the unwhitened Eq. 38 residuals (J2, J3). J1 and J3 take alpha, beta
+    from the parallax step: its direction responds to the flow directly and through the rates
+    (``T = flow - A omega``, Eqs. 27-28), both included.
+    """
+    resp = sol._response
+    if resp is None or resp["G"] is None:
+        return
+    G, s2 = resp["G"], resp["sigma2_flow"]
+    sol.sigma_flow = float(np.sqrt(s2))
+    C = s2 * (G[:3] @ G[:3].T)
+    sol.cov_omega_cam = C
+    sol.sigma_omega = np.sqrt(np.clip(np.diag(R @ C @ R.T), 0.0, None))
+    if not np.all(np.isfinite(sol.t_cam)):
+        return
+    try:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            _add_wind_uncertainty(sol, R, mu, nu, mu_T, nu_T, G, s2)
+    except np.linalg.LinAlgError:  # a singular line fit: no direction information
+        sol.sigma_alpha = sol.sigma_beta = np.inf
+
+
+def _add_wind_uncertainty(sol, R, mu, nu, mu_T, nu_T, G, s2):
+    """Alpha/beta part of :func:`_add_uncertainty`."""
+    resp = sol._response
+    if sol.method == "j2":
+        K = G[3:]  # its unknowns are alpha, beta themselves
+        bias = resp["bias"][3:]
+    else:
+        B, K_mu, K_nu, b_par = foe_sensitivity(mu, nu, mu_T, nu_T, sol.t_cam, sol.foe_info,
+                                               sigma_flow=np.sqrt(s2))
+        A = rotational_flow_matrix(mu, nu)
+        K_om = -(K_mu @ A[:, 0, :] + K_nu @ A[:, 1, :])
+        K = np.hstack([K_mu, K_nu]) + K_om @ G[:3]
+        Jw = _wind_angle_jacobian(R @ sol.t_cam) @ R @ B
+        K = Jw @ K
+        bias = Jw @ (b_par + K_om @ resp["bias"][:3])
+    sol.bias_wind = bias
+    cov = s2 * (K @ K.T)
+    sol.cov_wind = cov
+    sig = np.sqrt(np.clip(np.diag(cov), 0, None))
+    # the bound at both of the method's direction estimates (its own and the parallax
+    # step's), the larger kept: where the two disagree the frame does not fix the direction
+    bound = _wind_sigma_bound(mu, nu, mu_T, nu_T, sol.omega_cam, sol.t_cam, R, s2)
+    if sol.method != "j2" and np.all(np.isfinite(sol.t_solver)):
+        bound = np.maximum(bound, _wind_sigma_bound(mu, nu, mu_T, nu_T, sol.omega_cam,
+                                                    sol.t_solver, R, s2))
+    sig = np.maximum(sig, bound)
+    sig[~np.isfinite(sig)] = np.inf
+    sol.sigma_alpha, sol.sigma_beta = (float(x) for x in sig)
+
+
+def _wind_sigma_bound(mu, nu, mu_T, nu_T, omega, t, R, s2):
+    """Standard deviations of alpha, beta that the frame's information allows at best, rad.
+
+    The information matrix of ``(omega, direction)`` of the whitened Eq. 38 residuals (J1's
+    reduced cost, every feature, ML weighting) is ``J^T J / sigma^2``; its direction block is
+    made of the translational flow along the rays from the FOE, whose square is inflated by the
+    noise: ``E[T_rad^2] = T_rad_true^2 + sigma^2``. That bias is removed (errors in variables),
+    so a frame whose translational flow is noise alone has no direction information (infinite
+    bound) however many features it has; without the correction its apparent information grows
+    with their number. Returns ``inf`` when the corrected information is not positive definite.
+    """
+    B = tangent_basis(t)
+    g1, g2 = mu * t[2] - t[0], nu * t[2] - t[1]
+    gn = np.maximum(np.hypot(g1, g2), 1e-300)
+    # whitened e = (a g2 - b g1) / |g|, with (a, b) the translational flow
+    A = rotational_flow_matrix(mu, nu)
+    J_om = (-A[:, 0, :] * g2[:, None] + A[:, 1, :] * g1[:, None]) / gn[:, None]
+    ew = (mu_T * g2 - nu_T * g1) / gn
+    c = np.column_stack([nu_T, -mu_T, mu_T * nu - nu_T * mu])
+    ds_dt = np.column_stack([-g1, -g2, g1 * mu + g2 * nu]) / gn[:, None]
+    J_t = (c / gn[:, None] - (ew / gn)[:, None] * ds_dt) @ B
+    # the same Jacobian for unit radial translational flow: what sigma^2 adds to E[J_t^T J_t]
+    u1, u2 = g1 / gn, g2 / gn
+    k = (np.column_stack([u2, -u1, u1 * nu - u2 * mu]) / gn[:, None]) @ B
+    # features near the FOE (|g| small) carry little direction information but much noise in
+    # its estimate (|k| ~ 1/|g|): weights w <= 1 keep them from swamping it, and only lower
+    # the information (every feature's true share is >= 0), so the bound stays a bound
+    w = np.sqrt(np.minimum(1.0, (gn / BOUND_FOE_RADIUS) ** 2))[:, None]
+    J = np.hstack([J_om, J_t]) * w
+    k = k * w
+    info = J.T @ J
+    info[3:, 3:] -= s2 * (k.T @ k)
+    # direction information after the rates are eliminated (Schur complement), tangent plane
+    try:
+        D = info[3:, 3:] - info[3:, :3] @ np.linalg.solve(info[:3, :3], info[:3, 3:])
+    except np.linalg.LinAlgError:
+        return np.full(2, np.inf)
+    evals, evecs = np.linalg.eigh(D)
+    # count it only beyond NULL_INFO_Z standard deviations of what noise alone would show along
+    # each eigen-direction u: var of sum (T_rad^2 - sigma^2) (u.k)^2 is 2 sigma^4 sum (u.k)^4
+    null_sd = s2 * np.sqrt(2.0 * np.sum((k @ evecs) ** 4, axis=0))
+    if not np.all(evals > NULL_INFO_Z * null_sd):
+        return np.full(2, np.inf)
+    cov = s2 * (evecs / evals) @ evecs.T
+    Jw = _wind_angle_jacobian(R @ t) @ R @ B
+    return np.sqrt(np.clip(np.diag(Jw @ cov @ Jw.T), 0, None))
+
+
 # ---------------------------------------------------------------- J3
 
 def _solve_j3_step1(mu, nu, mu_dot, nu_dot, **lm):
@@ -306,10 +518,10 @@ def _solve_j3_step1(mu, nu, mu_dot, nu_dot, **lm):
     res = levenberg_marquardt_normal(lambda x, jac: _gram_normal(S, x, jac, _plane_direction),
                                      x0, **_GRAM_LM)
     # polish on the residuals themselves: the Gram form squares the conditioning
-    res2 = levenberg_marquardt(_residual_function(mu, nu, mu_dot, nu_dot, _plane_direction),
-                               res.x, **lm)
+    residual = _residual_function(mu, nu, mu_dot, nu_dot, _plane_direction)
+    res2 = levenberg_marquardt(residual, res.x, **lm)
     res2.n_iter += res.n_iter
-    return res2
+    return res2, residual
 
 
 def solve_j3_rates(flow, **options):
@@ -338,13 +550,17 @@ def solve_j3_rates(flow, **options):
 
 def _j3(flow, **options):
     mu, nu, md, nd = _arrays(flow)
-    res = _solve_j3_step1(mu, nu, md, nd, **_lm_options(options))
+    res, residual = _solve_j3_step1(mu, nu, md, nd, **_lm_options(options))
     omega = res.x[:3]
     t = np.array([res.x[3], res.x[4], 1.0])
     t = _sign_by_expansion(mu, nu, md, nd, omega, t / np.linalg.norm(t))
-    return FrameSolution("j3", "ok" if res.converged else "not_converged", len(mu),
-                         omega_cam=omega, t_solver=t, cost=res.cost, converged=res.converged,
-                         n_iter=res.n_iter)
+    sol = FrameSolution("j3", "ok" if res.converged else "not_converged", len(mu),
+                        omega_cam=omega, t_solver=t, cost=res.cost, converged=res.converged,
+                        n_iter=res.n_iter)
+    sol._response = _linear_response(residual, res.x, np.array([res.x[3], res.x[4], 1.0]),
+                                     mu, nu, whiten=False,
+                                     dt_dp=_plane_direction(res.x[3:], True)[1])
+    return sol
 
 
 # ---------------------------------------------------------------- J2
@@ -364,13 +580,16 @@ def _j2(flow, R_body_paper, trim_speed, **options):
     mu, nu, md, nd = _arrays(flow)
     x0 = _j2_gram_solution(foe_gram(mu, nu, md, nd), R_body_paper)
     direction = _wind_direction(R_body_paper, trim_speed)
-    res = levenberg_marquardt(_residual_function(mu, nu, md, nd, direction), x0,
-                              **_lm_options(options))
+    residual = _residual_function(mu, nu, md, nd, direction)
+    res = levenberg_marquardt(residual, x0, **_lm_options(options))
     omega = res.x[:3]
     t = _orient_forward(direction(res.x[3:], False)[0] / trim_speed, R_body_paper)
-    return FrameSolution("j2", "ok" if res.converged else "not_converged", len(mu),
-                         omega_cam=omega, t_solver=t, t_cam=t, cost=res.cost,
-                         converged=res.converged, n_iter=res.n_iter)
+    sol = FrameSolution("j2", "ok" if res.converged else "not_converged", len(mu),
+                        omega_cam=omega, t_solver=t, t_cam=t, cost=res.cost,
+                        converged=res.converged, n_iter=res.n_iter)
+    sol._response = _linear_response(residual, res.x, direction(res.x[3:], False)[0], mu, nu,
+                                     whiten=False, dt_dp=direction(res.x[3:], True)[1])
+    return sol
 
 
 # ---------------------------------------------------------------- J1
@@ -447,23 +666,18 @@ def _j1(flow, R_body_paper, trim_speed, **options):
     g1, g2 = mu * V[2] - V[0], nu * V[2] - V[1]
     with np.errstate(divide="ignore", invalid="ignore"):
         rho = (g1 * a + g2 * b) / (g1 * g1 + g2 * g2)
-    sigma = np.full(3, np.nan)
-    dof = len(mu) - 5
-    if dof > 0 and res.converged:
-        try:
-            cov = np.linalg.inv(res.H) * (res.cost / dof)
-            sigma = np.sqrt(np.clip(np.diag(R_body_paper @ cov[:3, :3] @ R_body_paper.T), 0, None))
-        except np.linalg.LinAlgError:
-            pass
-    return FrameSolution("j1", "ok" if res.converged else "not_converged", len(mu),
-                         omega_cam=omega, t_solver=t, cost=res.cost, converged=res.converged,
-                         n_iter=res.n_iter, sigma_omega=sigma, inv_depth=rho)
+    sol = FrameSolution("j1", "ok" if res.converged else "not_converged", len(mu),
+                        omega_cam=omega, t_solver=t, cost=res.cost, converged=res.converged,
+                        n_iter=res.n_iter, inv_depth=rho)
+    sol._response = _linear_response(residual, res.x, direction(res.x[3:], False)[0], mu, nu,
+                                     whiten=True)
+    return sol
 
 
 # ---------------------------------------------------------------- the public entry points
 
 _OPTION_NAMES = {"max_iter", "gtol", "xtol", "keep", "weight", "min_parallax", "max_features",
-                 "rng_seed"}
+                 "rng_seed", "max_wind_sigma_rad"}
 
 
 def _usable_flow(flow):
@@ -502,6 +716,13 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
             trim_ok = False
         if not trim_ok:
             raise ValueError(f"trim_speed_m_s must be positive and finite, got {trim_speed_m_s!r}")
+    max_sigma = options.get("max_wind_sigma_rad", MAX_WIND_SIGMA_RAD)
+    try:
+        sigma_ok = float(max_sigma) > 0  # inf allowed: never flag by uncertainty
+    except (TypeError, ValueError):
+        sigma_ok = False
+    if not sigma_ok:
+        raise ValueError(f"max_wind_sigma_rad must be a positive number, got {max_sigma!r}")
     flow = _usable_flow(flow)
     if options.get("max_features") is not None:
         flow = flow.subset(select_features(flow, options["max_features"],
@@ -526,15 +747,27 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
     sol.omega_body = R @ sol.omega_cam
     min_parallax = options.get("min_parallax", 1e-6)
     mu_T, nu_T, _ = translational_flow_estimate(mu, nu, md, nd, sol.omega_cam)
+    placed = True
     if method in ("j1", "j3"):
         t, info = fit_foe(mu, nu, mu_T, nu_T, keep=options.get("keep", 0.25),
                           weight=options.get("weight", "parallax2"), min_parallax=min_parallax)
         sol.foe_info = info
         sol.t_cam = t
-        if info["status"] != "ok":
-            sol.status = "no_parallax" if sol.status == "ok" else sol.status
-            return sol
-    elif not np.max(np.hypot(mu_T, nu_T)) > min_parallax:
+        placed = info["status"] == "ok"
+    else:
+        placed = bool(np.max(np.hypot(mu_T, nu_T)) > min_parallax)
+        if not placed:
+            sol.t_cam = np.full(3, np.nan)
+    _add_uncertainty(sol, R, mu, nu, mu_T, nu_T)
+    # the FOE is placed only if it is known to within max_wind_sigma_rad: below that little
+    # translational flow is left over the flow noise (far scenes, near-pure rotation)
+    if placed and not max(sol.sigma_alpha, sol.sigma_beta) <= max_sigma:
+        placed = False
+    # an aircraft flies forwards (u > 0, Eq. 34): a parallax-step direction pointing backwards
+    # is noise taken for contraction
+    if placed and not (R @ sol.t_cam)[0] > 0:
+        placed = False
+    if not placed:
         sol.status = "no_parallax" if sol.status == "ok" else sol.status
         return sol
     sol.alpha, sol.beta = (float(x) for x in wind_angles_from_velocity(R @ sol.t_cam))
@@ -557,17 +790,28 @@ def solve_frame(flow, R_body_paper, method, trim_speed_m_s=None, **options):
         ``max_features`` (None: all; else :func:`vgraph.feature_selection.select_features`
         first, with ``rng_seed``), ``keep``, ``weight``, ``min_parallax`` (the parallax step,
         :func:`vgraph.parallax.fit_foe`; defaults 0.25, ``"parallax2"``, 1e-6 1/s; J2 uses
-        ``min_parallax`` for its no-parallax test), ``max_iter``, ``gtol``, ``xtol`` (LM).
+        ``min_parallax`` for its no-parallax test), ``max_wind_sigma_rad`` (largest predicted
+        sigma of alpha or beta still reported, rad, default :data:`MAX_WIND_SIGMA_RAD`;
+        ``inf``: never ``no_parallax`` for uncertainty), ``max_iter``, ``gtol``, ``xtol`` (LM).
 
     Returns
     -------
     FrameEstimate
-        Body rates and alpha, beta; ``sigma_omega`` from a Gauss-Newton covariance for J1, NaN
-        for J2/J3 (unwhitened costs); ``n_features`` used; ``status`` as the module docstring.
-        With ``no_parallax`` the rates are kept and alpha, beta are NaN.
+        Body rates and alpha, beta with their standard deviations (``sigma_omega``,
+        ``sigma_alpha``, ``sigma_beta``, module docstring); ``n_features`` used; ``status`` as
+        the module docstring. With ``no_parallax`` the rates and all sigmas are kept and alpha,
+        beta are NaN.
     """
     sol = solve_frame_details(flow, R_body_paper, method, trim_speed_m_s, **options)
     return sol.to_estimate(flow.t_s)
+
+
+#: Per-frame feature budget :func:`solve_log` uses when the caller passes ``max_features=None``
+#: (None here: every feature). J1 costs ~50 ms/frame on the paper flight's 1800-feature frames,
+#: and 400 features cost it nothing measurable there (noise-free: alpha, beta, rate RMS equal
+#: to 0.001 deg; 0.5 px: rates no worse) at about half the time. J2 and J3 take ~1-2 ms/frame
+#: with every feature, so they keep them all. ``max_features="all"`` overrides the budget.
+DEFAULT_MAX_FEATURES = {"j1": 400, "j2": None, "j3": None}
 
 
 def solve_log(flows, camera, method, max_features=None, progress=False, **options):
@@ -579,8 +823,9 @@ def solve_log(flows, camera, method, max_features=None, progress=False, **option
     camera : datasets.camera.CameraModel
         Supplies ``R_body_paper`` and ``trim_speed_m_s``.
     method : {"j1", "j2", "j3"}
-    max_features : int, optional
-        Per-frame feature budget (:func:`vgraph.feature_selection.select_features`).
+    max_features : int, "all" or None
+        Per-frame feature budget (:func:`vgraph.feature_selection.select_features`); None:
+        the method's default, :data:`DEFAULT_MAX_FEATURES`; ``"all"``: every feature.
     progress : bool
         Show a progress bar on stderr.
     **options
@@ -592,6 +837,13 @@ def solve_log(flows, camera, method, max_features=None, progress=False, **option
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if max_features is None:
+        max_features = DEFAULT_MAX_FEATURES[method]
+    elif isinstance(max_features, str):
+        if max_features != "all":
+            raise ValueError(f"max_features must be a positive integer, 'all' or None, "
+                             f"got {max_features!r}")
+        max_features = None
     flows = list(flows)
     R = camera.R_body_paper
     out = []

@@ -159,3 +159,95 @@ def fit_foe(mu, nu, mu_T, nu_T, keep=0.25, weight="parallax2", min_parallax=1e-6
     info.update(status="ok", index=index, weights=w, form=form, foe=foe,
                 cost=float(np.sum(w * res * res)))
     return t, info
+
+
+def tangent_basis(t):
+    """Orthonormal basis, shape (3, 2), of the plane perpendicular to the unit vector ``t``."""
+    t = np.asarray(t, dtype=float)
+    helper = np.eye(3)[int(np.argmin(np.abs(t)))]
+    b1 = np.cross(t, helper)
+    b1 /= np.linalg.norm(b1)
+    return np.column_stack([b1, np.cross(t, b1)])
+
+
+def foe_sensitivity(mu, nu, mu_T, nu_T, t, info, sigma_flow=None):
+    """First-order sensitivity of :func:`fit_foe`'s direction to the translational flow.
+
+    The direction ``t`` found by :func:`fit_foe` moves, for small changes of the translational
+    flow, by ``dt = B @ (K_mu @ d mu_T + K_nu @ d nu_T)``. Derived from the weighted line fit
+    ``min sum_i w_i (n_i . t)^2`` in the tangent plane of the unit sphere at ``t`` (valid for
+    the plane and the homogeneous forms alike: they agree to first order). The weights, and
+    which features are kept, are held fixed: at a well-fitting FOE their own change enters
+    only at second order.
+
+    Parameters
+    ----------
+    mu, nu, mu_T, nu_T : array, shape (N,)
+        As given to :func:`fit_foe`.
+    t : array, shape (3,)
+        The unit direction :func:`fit_foe` returned (status ``ok``).
+    info : dict
+        Its ``info`` (``index``, ``weights``).
+
+    Returns
+    -------
+    B : array, shape (3, 2)
+        Tangent basis at ``t`` (:func:`tangent_basis`).
+    K_mu, K_nu : array, shape (2, N)
+        Sensitivity of the tangent-plane coordinates to ``mu_T`` and ``nu_T`` (zero columns for
+        features not kept), 1 / (1/s).
+    bias : array, shape (2,)
+        Only if ``sigma_flow`` (flow noise std, 1/s) is given: the first-order shift of the
+        tangent-plane coordinates that noise causes. A line's residual ``c_i . t`` has noise
+        variance ``sigma^2 s_i^2 |g_i|^2`` (``g_i`` the feature's offset from the FOE), so the
+        expected cost gains ``sigma^2 sum s_i^2 |g_i|^2``, pulling the FOE towards the kept
+        features: ``bias = -(Jr^T Jr)^-1 grad / 2``.
+    """
+    mu, nu, mu_T, nu_T = (np.asarray(x, dtype=float) for x in (mu, nu, mu_T, nu_T))
+    t = np.asarray(t, dtype=float)
+    idx = np.asarray(info["index"], dtype=int)
+    m, v, a, b = mu[idx], nu[idx], mu_T[idx], nu_T[idx]
+    p = np.hypot(a, b)
+    # residual r_i = s_i * (c_i . t), c_i = (b, -a, a v - b m), s_i = sqrt(w_i) / p_i fixed
+    s = np.sqrt(np.asarray(info["weights"], dtype=float)) / p
+    B = tangent_basis(t)
+    c = np.column_stack([b, -a, a * v - b * m])
+    Jr = s[:, None] * (c @ B)                       # dr / d delta, (k, 2)
+    g1, g2 = m * t[2] - t[0], v * t[2] - t[1]
+    # c . t = a g2 - b g1: dr/da = s g2, dr/db = -s g1
+    P = np.linalg.solve(Jr.T @ Jr, Jr.T)            # d delta = -P dr, (2, k)
+    K_mu = np.zeros((2, mu.size))
+    K_nu = np.zeros((2, mu.size))
+    K_mu[:, idx] = -P * (s * g2)[None, :]
+    K_nu[:, idx] = P * (s * g1)[None, :]
+    if sigma_flow is None:
+        return B, K_mu, K_nu
+    s2 = s * s
+    # the noise term depends on how the fit fixes the scale of t: sum s^2 |g|^2 with
+    # t = (mu_F, nu_F, 1) in the plane form, with unit t in the homogeneous one
+    if info.get("form") == "plane":
+        h = np.array([t[0] / t[2], t[1] / t[2], 1.0])
+        G1, G2 = m - h[0], v - h[1]
+        grad_F = -2.0 * sigma_flow ** 2 * np.array([(s2 * G1).sum(), (s2 * G2).sum()])
+        JF = s[:, None] * c[:, :2]
+        N = JF.T @ JF
+        bias_F = -0.5 * np.linalg.solve(_noise_free_normal(N, sigma_flow, s2, idx.size), grad_F)
+        dt_dF = (np.eye(3) - np.outer(t, t))[:, :2] / np.linalg.norm(h) * np.sign(t[2])
+        bias = B.T @ dt_dF @ bias_F
+    else:
+        grad = 2.0 * sigma_flow ** 2 * (np.array([-(s2 * g1).sum(), -(s2 * g2).sum(),
+                                                  (s2 * (g1 * m + g2 * v)).sum()]) @ B)
+        L = np.zeros((idx.size, 3, 2))
+        L[:, 0, 1], L[:, 1, 0], L[:, 2, 0], L[:, 2, 1] = 1.0, -1.0, v, -m
+        LB = np.einsum("kij,ia->kaj", L, B)
+        N = Jr.T @ Jr
+        Nc = N - sigma_flow ** 2 * np.einsum("k,kaj,kbj->ab", s2, LB, LB)
+        bias = -0.5 * np.linalg.solve(Nc if np.all(np.linalg.eigvalsh(Nc) > 0) else N, grad)
+    return B, K_mu, K_nu, bias
+
+
+def _noise_free_normal(N, sigma_flow, s2, k):
+    """``N`` (2, 2) of the plane-form fit minus what isotropic noise adds to it in expectation
+    (``sigma^2 sum s^2 I``: ``c[:2] = (nu_T, -mu_T)``), if that stays positive definite."""
+    Nc = N - sigma_flow ** 2 * np.sum(s2) * np.eye(2)
+    return Nc if np.all(np.linalg.eigvalsh(Nc) > 0) else N
