@@ -164,3 +164,16 @@ def test_foe_bias_matches_monte_carlo():
     predicted = np.mean(pred, axis=0)
     assert np.linalg.norm(shift) > 0.5 * np.linalg.norm(spread)
     assert np.linalg.norm(predicted - shift) < 0.25 * np.linalg.norm(shift)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_tangent_basis_is_orthonormal_and_perpendicular(seed):
+    rng = np.random.default_rng(seed)
+    for t in [rng.normal(size=3), np.array([1.0, 0, 0]), np.array([0, 0, -1.0]),
+              np.array([0, 1e-9, 1.0])]:
+        t = t / np.linalg.norm(t)
+        B = tangent_basis(t)
+        assert B.shape == (3, 2)
+        np.testing.assert_allclose(B.T @ B, np.eye(2), atol=1e-12)
+        np.testing.assert_allclose(t @ B, 0.0, atol=1e-12)
+        assert np.linalg.det(np.column_stack([B, t])) == pytest.approx(1.0)

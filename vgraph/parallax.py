@@ -163,11 +163,20 @@ def fit_foe(mu, nu, mu_T, nu_T, keep=0.25, weight="parallax2", min_parallax=1e-6
 
 def tangent_basis(t):
     """Orthonormal basis, shape (3, 2), of the plane perpendicular to the unit vector ``t``."""
-    t = np.asarray(t, dtype=float)
-    helper = np.eye(3)[int(np.argmin(np.abs(t)))]
-    b1 = np.cross(t, helper)
-    b1 /= np.linalg.norm(b1)
-    return np.column_stack([b1, np.cross(t, b1)])
+    x, y, z = (float(c) for c in t)
+    # t x e_k for the axis e_k along which t is smallest; written out because np.cross costs
+    # ~10 us on 3-vectors and this runs several times per frame
+    ax, ay, az = abs(x), abs(y), abs(z)
+    if ax <= ay and ax <= az:
+        b1 = (0.0, z, -y)
+    elif ay <= az:
+        b1 = (-z, 0.0, x)
+    else:
+        b1 = (y, -x, 0.0)
+    n = (b1[0] * b1[0] + b1[1] * b1[1] + b1[2] * b1[2]) ** 0.5
+    b1 = (b1[0] / n, b1[1] / n, b1[2] / n)
+    b2 = (y * b1[2] - z * b1[1], z * b1[0] - x * b1[2], x * b1[1] - y * b1[0])
+    return np.array([[b1[0], b2[0]], [b1[1], b2[1]], [b1[2], b2[2]]])
 
 
 def foe_sensitivity(mu, nu, mu_T, nu_T, t, info, sigma_flow=None):
