@@ -18,18 +18,7 @@ import sys
 import time
 
 from vgraph import tracking_report as tr
-
-
-def _positive(kind):
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
-        return value
-    return parse
+from vgraph.cli import number_type
 
 
 def build_parser():
@@ -38,9 +27,9 @@ def build_parser():
                     help="shipped scenario name or YAML file (default: paper)")
     ap.add_argument("--out", default="tracking_out",
                     help="log directory to write frames and tracks into (default: tracking_out)")
-    ap.add_argument("--max-features", type=_positive(int), default=300,
+    ap.add_argument("--max-features", type=number_type(int), default=300,
                     help="live tracks the tracker aims for per frame (default: 300)")
-    ap.add_argument("--seconds", type=_positive(float), default=None,
+    ap.add_argument("--seconds", type=number_type(float), default=None,
                     help="use only the first SECONDS of the flight (default: all of it)")
     return ap
 

@@ -10,34 +10,25 @@ class UserError(Exception):
     """A mistake in the command line or its inputs: printed as one line, no traceback."""
 
 
-def _positive_float(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
-    return value
+def number_type(kind=float, allow_zero=False):
+    """An argparse ``type`` accepting a positive (or, with ``allow_zero``, non-negative) number."""
+    word = "number" if kind is float else "whole number"
+
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a {word}: {text!r}") from None
+        if not (value >= 0 if allow_zero else value > 0):
+            raise argparse.ArgumentTypeError(
+                f"must be {'zero or positive' if allow_zero else 'positive'}: {text!r}")
+        return value
+    return parse
 
 
-def _non_negative_float(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"must be zero or positive: {text!r}")
-    return value
-
-
-def _positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
-    return value
+_positive_float = number_type(float)
+_non_negative_float = number_type(float, allow_zero=True)
+_positive_int = number_type(int)
 
 
 def build_parser():
