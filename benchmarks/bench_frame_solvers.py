@@ -6,6 +6,9 @@ BLAS is pinned to one thread so the figures are single-core.
 
     .venv/bin/python benchmarks/bench_frame_solvers.py [--frames 600] [--features 100]
 
+``--breakdown`` also prints, for J3, the mean time per frame inside its main steps (each
+function wrapped with ``time.perf_counter``; nested steps are included in their callers).
+
 ``--paper`` instead solves the simulated paper flight (noise-free and 0.5 px) at per-frame
 feature budgets and prints, per method and budget, the median time per frame, the frames kept
 (``ok``) and flagged ``no_parallax``, the RMS alpha/beta error of the kept frames and the RMS
@@ -60,6 +63,42 @@ def time_method(flows, R, method):
     return times, statuses
 
 
+#: J3's steps timed by ``--breakdown``: (module, function name).
+_J3_STEPS = (("fs", "_solve_j3_step1"), ("fs", "levenberg_marquardt_normal"),
+             ("fs", "levenberg_marquardt"), ("fs", "_linear_response"), ("fs", "fit_foe"),
+             ("fs", "_add_uncertainty"), ("fs", "foe_sensitivity"), ("fs", "_wind_sigma_bound"))
+
+
+def breakdown(flows, R):
+    """Mean time per frame inside each of J3's steps, ms (wrapped with perf_counter)."""
+    spent = {}
+    originals = {}
+
+    def timed(name, func):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return func(*args, **kwargs)
+            finally:
+                spent[name] = spent.get(name, 0.0) + time.perf_counter() - t0
+        return wrapper
+
+    for _, name in _J3_STEPS:
+        originals[name] = getattr(fs, name)
+        setattr(fs, name, timed(name, originals[name]))
+    try:
+        t0 = time.perf_counter()
+        for f in flows:
+            fs.solve_frame(f, R, "j3")
+        total = time.perf_counter() - t0
+    finally:
+        for name, func in originals.items():
+            setattr(fs, name, func)
+    print(f"J3 breakdown (mean per frame, wrapped): all {1e3 * total / len(flows):.3f} ms")
+    for _, name in _J3_STEPS:
+        print(f"  {name:28s} {1e3 * spent.get(name, 0.0) / len(flows):.3f} ms")
+
+
 def paper_log(methods, budgets):
     """Accuracy and time of the per-frame methods on the simulated paper flight per budget."""
     from datasets.scenario import load_scenario
@@ -107,6 +146,7 @@ def main():
     ap.add_argument("--methods", default="j3,j2,j1")
     ap.add_argument("--paper", action="store_true", help="the simulated paper flight instead")
     ap.add_argument("--budgets", default="100,200,400,all")
+    ap.add_argument("--breakdown", action="store_true", help="J3's time per step as well")
     args = ap.parse_args()
     if args.paper:
         budgets = [None if b == "all" else int(b) for b in args.budgets.split(",")]
@@ -126,6 +166,8 @@ def main():
         fs.solve_j3_rates(f)
         t.append(time.perf_counter() - t0)
     print(f"solve_j3_rates alone: median {1e3 * np.median(t):.3f} ms")
+    if args.breakdown:
+        breakdown(flows, R)
 
 
 if __name__ == "__main__":

@@ -16,9 +16,10 @@ from factors import flow_model as fm
 from factors import frames
 from factors.foe_residual import expansion, foe_residual, translational_flow_estimate
 from vgraph import frame_solvers as fs
+from vgraph import least_squares
 from vgraph.flow import FrameFlow, log_flows
-from vgraph.least_squares import levenberg_marquardt
-from vgraph.parallax import fit_foe
+from vgraph.least_squares import levenberg_marquardt, solve_small
+from vgraph.parallax import fit_foe, tangent_basis
 
 NOISE_05PX = 0.5 / 554.0 * 30.0
 SPEED = 150.0
@@ -470,3 +471,188 @@ def test_solve_log_default_feature_budget():
     assert fs.solve_log(flows, cam, "j3", max_features=50)[0].n_features == 50
     with pytest.raises(ValueError, match="max_features"):
         fs.solve_log(flows, cam, "j3", max_features="most")
+
+
+# ------------------------------------------------------------------ fast pieces vs references
+
+def _unit(v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def _reference_wind_sigma_bound(mu, nu, mu_T, nu_T, t, R, s2):
+    """The information bound as first written, one direction at a time (np.linalg.eigh)."""
+    B = tangent_basis(t)
+    g1, g2 = mu * t[2] - t[0], nu * t[2] - t[1]
+    gn = np.maximum(np.hypot(g1, g2), 1e-300)
+    A = fm.rotational_flow_matrix(mu, nu)
+    J_om = (-A[:, 0, :] * g2[:, None] + A[:, 1, :] * g1[:, None]) / gn[:, None]
+    ew = (mu_T * g2 - nu_T * g1) / gn
+    c = np.column_stack([nu_T, -mu_T, mu_T * nu - nu_T * mu])
+    ds_dt = np.column_stack([-g1, -g2, g1 * mu + g2 * nu]) / gn[:, None]
+    J_t = (c / gn[:, None] - (ew / gn)[:, None] * ds_dt) @ B
+    u1, u2 = g1 / gn, g2 / gn
+    k = (np.column_stack([u2, -u1, u1 * nu - u2 * mu]) / gn[:, None]) @ B
+    w = np.sqrt(np.minimum(1.0, (gn / fs.BOUND_FOE_RADIUS) ** 2))[:, None]
+    J = np.hstack([J_om, J_t]) * w
+    k = k * w
+    info = J.T @ J
+    info[3:, 3:] -= s2 * (k.T @ k)
+    D = info[3:, 3:] - info[3:, :3] @ np.linalg.solve(info[:3, :3], info[:3, 3:])
+    evals, evecs = np.linalg.eigh(D)
+    null_sd = s2 * np.sqrt(2.0 * np.sum((k @ evecs) ** 4, axis=0))
+    if not np.all(evals > fs.NULL_INFO_Z * null_sd):
+        return np.full(2, np.inf)
+    cov = s2 * (evecs / evals) @ evecs.T
+    Jw = fs._wind_angle_jacobian(R @ t) @ R @ B
+    return np.sqrt(np.clip(np.diag(Jw @ cov @ Jw.T), 0, None))
+
+
+def test_wind_sigma_bound_matches_reference():
+    """The vectorised bound (both directions in one pass) equals the straightforward
+    one-direction version to 1e-9 relative, finite and infinite cases alike, on frames with
+    parallax (0.5 px), far scenes and pure rotation, at the solver's and the parallax step's
+    directions; one direction alone gives the same as in the pair (1e-12)."""
+    rng = np.random.default_rng(30)
+    n_inf = n_fin = 0
+    for kw in ({}, {"depth_range": (5000.0, 12000.0)}, {"speed": 0.0}, {"n": 20}):
+        for mount in ("nose", "pitched25"):
+            flow, R, truth = _frame(rng, MOUNTS[mount], noise=NOISE_05PX, **kw)
+            sol = fs.solve_frame_details(flow, R, "j3", max_wind_sigma_rad=np.inf)
+            mu_T, nu_T, _ = translational_flow_estimate(flow.mu, flow.nu, flow.mu_dot,
+                                                        flow.nu_dot, sol.omega_cam)
+            s2 = sol.sigma_flow ** 2
+            t_other = sol.t_cam if np.all(np.isfinite(sol.t_cam)) else _unit([0.1, -0.05, 1.0])
+            T = np.stack([sol.t_solver, t_other])
+            got = fs._wind_sigma_bound(flow.mu, flow.nu, mu_T, nu_T, sol.omega_cam, T, R, s2)
+            assert got.shape == (2, 2)
+            for tk, g in zip(T, got):
+                ref = _reference_wind_sigma_bound(flow.mu, flow.nu, mu_T, nu_T, tk, R, s2)
+                np.testing.assert_allclose(g, ref, rtol=1e-9)
+                np.testing.assert_allclose(
+                    fs._wind_sigma_bound(flow.mu, flow.nu, mu_T, nu_T, sol.omega_cam, tk, R,
+                                         s2), g, rtol=1e-12)
+                n_inf += int(np.all(np.isinf(ref)))
+                n_fin += int(np.all(np.isfinite(ref)))
+    assert n_inf >= 2 and n_fin >= 2
+
+
+def test_collinear_matches_svd():
+    """The closed-form collinearity test decides as the smallest singular value of the
+    centred positions (<= 1e-9 of the largest) on exact lines, lines with offsets of 1e-13 to
+    1e-3, and random scatter."""
+    rng = np.random.default_rng(31)
+    cases = 0
+    for offset in (0.0, 1e-13, 1e-11, 1e-7, 1e-3, None):
+        for _ in range(5):
+            n = int(rng.integers(5, 200))
+            x = rng.uniform(-0.5, 0.5, n)
+            if offset is None:
+                mu, nu = x, rng.uniform(-0.5, 0.5, n)
+            else:
+                ang = rng.uniform(0, np.pi)
+                along, across = x, offset * rng.normal(size=n)
+                mu = 0.1 + np.cos(ang) * along - np.sin(ang) * across
+                nu = -0.2 + np.sin(ang) * along + np.cos(ang) * across
+            s = np.linalg.svd(np.column_stack([mu - mu.mean(), nu - nu.mean()]),
+                              compute_uv=False)
+            assert fs._collinear(mu, nu) == (not s[-1] > 1e-9 * max(s[0], 1e-300))
+            cases += fs._collinear(mu, nu)
+    assert 10 <= cases < 30
+    mu = np.linspace(-0.3, 0.3, 20)
+    assert fs._collinear(mu, 0.4 * mu - 0.1) and fs._collinear(mu, np.zeros(20))
+    assert fs._collinear(np.zeros(20), mu)
+
+
+@pytest.mark.parametrize("fallback", [False, True])
+def test_solve_small_matches_numpy_solve(fallback, monkeypatch):
+    """least_squares.solve_small: np.linalg.solve's result (to 1e-13) for one system, stacks,
+    and matrix right-hand sides; NaN for a singular system (only that one, in a stack); also
+    through its fallback (plain np.linalg, for a numpy without the gufuncs). eigh_small:
+    np.linalg.eigh's result."""
+    if fallback:
+        monkeypatch.setattr(least_squares, "_solve1", None)
+    rng = np.random.default_rng(32)
+    m = rng.normal(size=(4, 4))
+    evals, evecs = least_squares.eigh_small(m + m.T)
+    ref_vals, ref_vecs = np.linalg.eigh(m + m.T)
+    np.testing.assert_allclose(evals, ref_vals, rtol=1e-13)
+    np.testing.assert_allclose(np.abs(evecs.T @ ref_vecs), np.eye(4), atol=1e-12)
+    a = rng.normal(size=(4, 5, 5))
+    b = rng.normal(size=(4, 5, 3))
+    np.testing.assert_allclose(solve_small(a[0], b[0, :, 0]),
+                               np.linalg.solve(a[0], b[0, :, 0]), rtol=1e-13)
+    np.testing.assert_allclose(solve_small(a, b), np.linalg.solve(a, b), rtol=1e-13)
+    a[2] = 0.0
+    with np.errstate(invalid="ignore"):
+        assert np.all(np.isnan(solve_small(np.zeros((3, 3)), np.ones(3))))
+        x = solve_small(a, b)
+        assert x.shape == b.shape and np.all(np.isnan(x[2]))
+        if not fallback:  # np.linalg.solve fails the whole stack
+            assert np.all(np.isfinite(x[[0, 1, 3]]))
+
+
+@pytest.mark.parametrize("whiten", [False, True])
+def test_residual_function_matches_foe_residual(whiten):
+    """The solver's residuals (rotational-flow matrix built once, last Jacobian kept) equal
+    factors.foe_residual.foe_residual and its Jacobians to 1e-14 relative, also when asked
+    again at an earlier point."""
+    rng = np.random.default_rng(33)
+    flow, R, truth = _frame(rng, MOUNTS["pitched25"], n=30, noise=NOISE_05PX)
+    args = (flow.mu, flow.nu, flow.mu_dot, flow.nu_dot)
+    for direction in (fs._plane_direction, fs._wind_direction(R, 2.0)):
+        residual = fs._residual_function(*args, direction, whiten=whiten)
+        xs = [np.r_[truth["omega_cam"] + 0.01 * rng.normal(size=3), rng.normal(0, 0.3, 2)]
+              for _ in range(3)]
+        for x in xs + xs[::-1]:
+            e, J = residual(x, True)
+            t, dt = direction(x[3:], True)
+            H = [None, None]
+            e_ref = foe_residual(*args, x[:3], t, H=H, whiten=whiten)
+            np.testing.assert_allclose(e, e_ref, rtol=1e-14, atol=1e-14 * np.abs(e_ref).max())
+            np.testing.assert_allclose(residual(x, False)[0], e_ref, rtol=1e-14,
+                                       atol=1e-14 * np.abs(e_ref).max())
+            J_ref = np.hstack([H[0], H[1] @ dt])
+            np.testing.assert_allclose(J, J_ref, rtol=1e-14, atol=1e-14 * np.abs(J_ref).max())
+
+
+def test_reduced_costs_and_gram_match_direct_solves():
+    """foe_gram (built in place) equals the Gram matrix of the stacked residual rows, and the
+    batched reduced costs equal, per direction, the cost at the rates of a direct
+    np.linalg.lstsq fit of Eq. 38 at that FOE (rates 1e-9, costs 1e-9 relative)."""
+    rng = np.random.default_rng(34)
+    flow, R, truth = _frame(rng, MOUNTS["yawed20rolled"], n=40, noise=NOISE_05PX)
+    mu, nu, md, nd = flow.mu, flow.nu, flow.mu_dot, flow.nu_dot
+    A = fm.rotational_flow_matrix(mu, nu)
+    Pa = np.column_stack([md, A[:, 0, :]])
+    Pb = np.column_stack([nd, A[:, 1, :]])
+    Rows = np.hstack([Pb, -Pa, nu[:, None] * Pa - mu[:, None] * Pb])
+    S = fs.foe_gram(mu, nu, md, nd)
+    np.testing.assert_allclose(S, Rows.T @ Rows, rtol=1e-13, atol=1e-13 * np.abs(S).max())
+    T = np.column_stack([rng.normal(0, 0.4, (6, 2)), np.ones(6)])
+    omega, cost = fs._reduced_costs(S, T)
+    for tk, om, c in zip(T, omega, cost):
+        e0 = foe_residual(mu, nu, md, nd, np.zeros(3), tk)
+        Jo = np.column_stack([foe_residual(mu, nu, md, nd, np.eye(3)[i], tk) - e0
+                              for i in range(3)])
+        ref = np.linalg.lstsq(Jo, -e0, rcond=None)[0]
+        np.testing.assert_allclose(om, ref, atol=1e-9)
+        np.testing.assert_allclose(c, fs.j3_cost(flow, ref, tk[0], tk[1]), rtol=1e-9)
+
+
+def test_gram_normal_plane_equals_generic():
+    """J3's specialised Gram normal equations equal the generic ones with the FOE-plane
+    direction exactly (cost, J^T r, J^T J), and flag a non-finite FOE as infeasible."""
+    rng = np.random.default_rng(35)
+    flow, R, truth = _frame(rng, MOUNTS["nose"], n=25, noise=NOISE_05PX)
+    S = fs.foe_gram(flow.mu, flow.nu, flow.mu_dot, flow.nu_dot)
+    for _ in range(5):
+        x = np.r_[truth["omega_cam"] + 0.05 * rng.normal(size=3), rng.normal(0, 0.5, 2)]
+        for jac in (False, True):
+            got = fs._gram_normal_plane(S, x, jac)
+            ref = fs._gram_normal(S, x, jac, fs._plane_direction)
+            assert got[0] == ref[0]
+            if jac:
+                np.testing.assert_array_equal(got[1], ref[1])
+                np.testing.assert_array_equal(got[2], ref[2])
+    assert fs._gram_normal_plane(S, np.r_[0.0, 0.0, 0.0, np.inf, 0.0], True)[0] == np.inf

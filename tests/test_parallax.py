@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from factors import flow_model as fm
-from vgraph.parallax import fit_foe, foe_sensitivity, tangent_basis
+from vgraph.parallax import fit_foe, foe_sensitivity, symmetric_eig2, tangent_basis
 
 
 def _translational(rng, t, n=60, noise=0.0):
@@ -177,3 +177,78 @@ def test_tangent_basis_is_orthonormal_and_perpendicular(seed):
         np.testing.assert_allclose(B.T @ B, np.eye(2), atol=1e-12)
         np.testing.assert_allclose(t @ B, 0.0, atol=1e-12)
         assert np.linalg.det(np.column_stack([B, t])) == pytest.approx(1.0)
+
+
+# ------------------------------------------------------------------ closed forms vs numpy
+
+def _reference_foe_sensitivity_bias_plane(mu, nu, mu_T, nu_T, t, info, sigma_flow):
+    """The plane-form noise bias as first written (np.linalg.solve, np.linalg.eigvalsh)."""
+    idx = info["index"]
+    m, v, a, b = mu[idx], nu[idx], mu_T[idx], nu_T[idx]
+    s = np.sqrt(info["weights"]) / np.hypot(a, b)
+    c = np.column_stack([b, -a, a * v - b * m])
+    s2 = s * s
+    h = np.array([t[0] / t[2], t[1] / t[2], 1.0])
+    grad_F = -2.0 * sigma_flow ** 2 * np.array([(s2 * (m - h[0])).sum(), (s2 * (v - h[1])).sum()])
+    JF = s[:, None] * c[:, :2]
+    N = JF.T @ JF
+    Nc = N - sigma_flow ** 2 * np.sum(s2) * np.eye(2)
+    Nc = Nc if np.all(np.linalg.eigvalsh(Nc) > 0) else N
+    bias_F = -0.5 * np.linalg.solve(Nc, grad_F)
+    dt_dF = (np.eye(3) - np.outer(t, t))[:, :2] / np.linalg.norm(h) * np.sign(t[2])
+    return tangent_basis(t).T @ dt_dF @ bias_F
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_symmetric_eig2_matches_eigh(seed):
+    """The closed-form 2 x 2 eigen-decomposition against np.linalg.eigh on random symmetric
+    matrices (definite, indefinite, diagonal, equal eigenvalues, nearly singular): eigenvalues
+    to 1e-12 of the matrix scale, eigenvectors unit, orthogonal, ``M v = lambda v`` to 1e-12,
+    and equal to eigh's up to sign where the eigenvalues are distinct."""
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(200, 2, 2))
+    M = X + np.swapaxes(X, 1, 2)
+    M[:20, 0, 1] = M[:20, 1, 0] = 0.0                 # diagonal
+    M[20:30] = 3.0 * np.eye(2)                        # equal eigenvalues
+    M[30:40] = np.einsum("ki,kj->kij", X[30:40, 0], X[30:40, 0]) + 1e-13 * np.eye(2)
+    M *= 10.0 ** rng.uniform(-8, 8, size=(200, 1, 1))
+    evals, evecs = symmetric_eig2(M[:, 0, 0], M[:, 1, 0], M[:, 1, 1])
+    ref_vals, ref_vecs = np.linalg.eigh(M)
+    scale = np.abs(M).max(axis=(1, 2))
+    assert np.all(np.abs(evals - ref_vals) <= 1e-12 * scale[:, None])
+    np.testing.assert_allclose(np.swapaxes(evecs, 1, 2) @ evecs, np.broadcast_to(np.eye(2),
+                               M.shape), atol=1e-12)
+    assert np.all(np.abs(M @ evecs - evecs * evals[:, None, :]) <= 1e-12 * scale[:, None, None])
+    distinct = (ref_vals[:, 1] - ref_vals[:, 0]) > 1e-6 * scale
+    overlap = np.abs(np.einsum("kij,kij->kj", evecs, ref_vecs))[distinct]
+    np.testing.assert_allclose(overlap, 1.0, atol=1e-9)
+    one_vals, one_vecs = symmetric_eig2(2.0, 1.0, 2.0)  # scalars: shapes (2,), (2, 2)
+    np.testing.assert_allclose(one_vals, [1.0, 3.0], atol=1e-15)
+    assert one_vecs.shape == (2, 2)
+
+
+@pytest.mark.parametrize("t_true", [[0.05, -0.1, 1.0], [0.9, 0.6, 1.0]])
+def test_foe_sensitivity_bias_matches_reference(t_true):
+    """The plane-form noise bias (now with closed-form 2 x 2 pieces) equals the
+    straightforward np.linalg version to 1e-12 relative, with and without the noise
+    correction of the normal matrix taking effect."""
+    rng = np.random.default_rng(21)
+    for noise in (0.002, 0.05, 0.5):
+        mu, nu, mu_T, nu_T = _translational(rng, _unit(t_true), noise=noise)
+        t, info = fit_foe(mu, nu, mu_T, nu_T, keep=0.5)
+        assert info["form"] == "plane"
+        # a claimed noise of 10 /s exceeds the flow itself: the correction is dropped
+        for sigma in (noise, 10.0):
+            bias = foe_sensitivity(mu, nu, mu_T, nu_T, t, info, sigma_flow=sigma)[3]
+            ref = _reference_foe_sensitivity_bias_plane(mu, nu, mu_T, nu_T, t, info, sigma)
+            np.testing.assert_allclose(bias, ref, rtol=1e-12, atol=1e-15 * np.abs(ref).max())
+
+
+def test_foe_sensitivity_singular_fit_raises():
+    """All kept lines through one point along one direction: the fit is singular, and
+    foe_sensitivity says so with LinAlgError (as np.linalg.solve would)."""
+    mu = np.linspace(-0.3, 0.3, 8)
+    nu = np.zeros(8)
+    info = {"index": np.arange(8), "weights": np.ones(8), "form": "plane"}
+    with pytest.raises(np.linalg.LinAlgError, match="Singular"):
+        foe_sensitivity(mu, nu, np.ones(8), np.zeros(8), np.array([0.0, 0.0, 1.0]), info)

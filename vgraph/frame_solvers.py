@@ -59,6 +59,7 @@ estimated, but the FOE is not placed: the predicted sigma of alpha or beta excee
 parallax above ``min_parallax`` or a direction with body ``u <= 0``; alpha and beta NaN, their
 sigmas kept); ``not_converged`` (LM hit its iteration limit: values kept, not to be trusted).
 """
+import math
 import sys
 from dataclasses import dataclass, field
 
@@ -72,8 +73,8 @@ from factors.flow_model import rotational_flow_matrix
 
 from .feature_selection import select_features
 from .flow import FrameFlow
-from .least_squares import levenberg_marquardt, levenberg_marquardt_normal
-from .parallax import fit_foe, foe_sensitivity, tangent_basis
+from .least_squares import levenberg_marquardt, levenberg_marquardt_normal, solve_small
+from .parallax import fit_foe, foe_sensitivity, symmetric_eig2, tangent_basis
 from .results import FrameEstimate
 
 METHODS = ("j1", "j2", "j3")
@@ -233,37 +234,54 @@ def j3_cost(flow, omega_cam, mu_F, nu_F):
 
 # ---------------------------------------------------------------- the bilinear form of Eq. 38
 
-def foe_gram(mu, nu, mu_dot, nu_dot):
+def foe_gram(mu, nu, mu_dot, nu_dot, A=None):
     """Gram matrix ``S`` with ``sum_i e_i(omega, t)^2 = kron(t, w)^T S kron(t, w)``.
 
     ``e_i`` is the homogeneous Eq. 38 residual of :func:`factors.foe_residual.foe_residual` and
-    ``w = (1, -omega)``. Built in one pass over the features; shape (12, 12).
+    ``w = (1, -omega)``. Built in one pass over the features; shape (12, 12). ``A`` (N, 2, 3):
+    the rotational-flow matrix of the features, if already built.
     """
-    A = rotational_flow_matrix(mu, nu)
-    Pa = np.column_stack([mu_dot, A[:, 0, :]])  # mu_T = Pa @ w
-    Pb = np.column_stack([nu_dot, A[:, 1, :]])  # nu_T = Pb @ w
-    R = np.hstack([Pb, -Pa, nu[:, None] * Pa - mu[:, None] * Pb])
+    R = _foe_rows(mu, nu, mu_dot, nu_dot, A)
     return R.T @ R
 
 
+def _foe_rows(mu, nu, mu_dot, nu_dot, A=None):
+    """``R`` (N, 12) with ``e = R @ kron(t, w)``, the Eq. 38 residuals (see :func:`foe_gram`)."""
+    A = rotational_flow_matrix(mu, nu) if A is None else A
+    # rows (Pb, -Pa, nu Pa - mu Pb), Pa = (mu_dot, A[:, 0]) (mu_T = Pa @ w), Pb likewise
+    R = np.empty((len(mu), 12))
+    R[:, 0], R[:, 1:4] = nu_dot, A[:, 1, :]
+    R[:, 4], R[:, 5:8] = -mu_dot, -A[:, 0, :]
+    R[:, 8] = nu * mu_dot - mu * nu_dot
+    R[:, 9:12] = nu[:, None] * A[:, 0, :] - mu[:, None] * A[:, 1, :]
+    return R
+
+
 _EYE3 = np.eye(3)
+_TINY_EYE3 = 1e-300 * _EYE3
+#: ``-d w / d omega`` (4, 3) of ``w = (1, -omega)``
+_EYE34 = np.vstack([np.zeros(3), _EYE3])
 
 
-def _reduced_costs(S, T):
+def _reduced_costs(S, T, TT=None):
     """Best rates and cost for each of many fixed directions ``T`` (K, 3), one batched solve.
 
-    Returns ``omega`` (K, 3) and ``cost`` (K,), cost of the homogeneous ``t`` as given.
+    ``TT`` (K, 9): the products ``T_ka T_kb``, if precomputed. Returns ``omega`` (K, 3) and
+    ``cost`` (K,), cost of the homogeneous ``t`` as given.
     """
     # G_k = sum_ab T_ka T_kb S[a-block, b-block]: quadratic form in w = (1, -omega)
     S4 = S.reshape(3, 4, 3, 4).transpose(0, 2, 1, 3).reshape(9, 16)
-    TT = (T[:, :, None] * T[:, None, :]).reshape(-1, 9)
+    if TT is None:
+        TT = (T[:, :, None] * T[:, None, :]).reshape(-1, 9)
     G = (TT @ S4).reshape(-1, 4, 4)
-    Gww = G[:, 1:, 1:] + 1e-300 * np.eye(3)
-    try:
-        omega = np.linalg.solve(Gww, G[:, 1:, 0:1])[:, :, 0]
-    except np.linalg.LinAlgError:
-        omega = np.stack([np.linalg.lstsq(g, h, rcond=None)[0] for g, h in zip(Gww, G[:, 1:, 0])])
-    cost = G[:, 0, 0] - np.einsum("ki,ki->k", G[:, 1:, 0], omega)
+    Gww = G[:, 1:, 1:] + _TINY_EYE3
+    Gw0 = G[:, 1:, 0]
+    with np.errstate(invalid="ignore"):
+        omega = solve_small(Gww, Gw0[:, :, None])[:, :, 0]
+    bad = np.flatnonzero(~np.isfinite(omega).all(axis=1))
+    for i in bad:  # exactly singular: least squares
+        omega[i] = np.linalg.lstsq(Gww[i], Gw0[i], rcond=None)[0]
+    cost = G[:, 0, 0] - (Gw0 * omega).sum(axis=1)
     return omega, cost
 
 
@@ -273,26 +291,55 @@ def _gram_normal(S, x, jac, direction):
     ``direction(p, jac) -> (t, dt/dp)`` maps the two direction unknowns to ``t`` (3,) and its
     Jacobian (3, 2).
     """
-    w = np.concatenate([[1.0], -x[:3]])
     t, dt = direction(x[3:], jac)
-    if not np.all(np.isfinite(t)):
+    if not np.isfinite(t).all():
         return np.inf, None, None
-    k = (t[:, None] * w[None, :]).reshape(12)
+    w = np.array([1.0, -x[0], -x[1], -x[2]])
+    k = np.multiply.outer(t, w).ravel()
     Sk = S @ k
     cost = float(k @ Sk)
     if not jac:
         return cost, None, None
+    D = _kron_jacobian(t, dt, w)
+    return cost, D.T @ Sk, D.T @ (S @ D)
+
+
+def _kron_jacobian(t, dt, w):
+    """``d kron(t, w) / d (omega, p)`` (12, 5) for ``w = (1, -omega)``, ``dt = dt/dp`` (3, 2)."""
     # d k / d omega_m = kron(t, -e_(m+1)); d k / d p_q = kron(dt[:, q], w)
     D = np.empty((3, 4, 5))
-    D[:, 0, :3] = 0.0
-    D[:, 1:, :3] = -t[:, None, None] * _EYE3
-    D[:, :, 3:] = dt[:, None, :] * w[None, :, None]
+    D[:, :, :3] = np.multiply.outer(-t, _EYE34)
+    D[:, :, 3:] = np.multiply.outer(dt, w).transpose(0, 2, 1)
+    return D.reshape(12, 5)
+
+
+_PLANE_DT = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+
+
+def _gram_normal_plane(S, x, jac):
+    """:func:`_gram_normal` for :func:`_plane_direction` (J3), the same arithmetic with the
+    direction's constant Jacobian written in."""
+    p1, p2 = float(x[3]), float(x[4])
+    if not (math.isfinite(p1) and math.isfinite(p2)):
+        return np.inf, None, None
+    t = np.array([p1, p2, 1.0])
+    w = np.array([1.0, -x[0], -x[1], -x[2]])
+    k = np.multiply.outer(t, w).ravel()
+    Sk = S @ k
+    cost = float(k @ Sk)
+    if not jac:
+        return cost, None, None
+    D = np.zeros((3, 4, 5))
+    D[:, :, :3] = np.multiply.outer(-t, _EYE34)
+    D[0, :, 3] = w
+    D[1, :, 4] = w
     D = D.reshape(12, 5)
     return cost, D.T @ Sk, D.T @ (S @ D)
 
 
 def _plane_direction(p, jac):
-    return np.array([p[0], p[1], 1.0]), np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    """``(mu_F, nu_F) -> t = (mu_F, nu_F, 1)`` and its Jacobian (3, 2) (not to be modified)."""
+    return np.array([p[0], p[1], 1.0]), _PLANE_DT
 
 
 def _wind_direction(R_body_paper, scale=1.0):
@@ -304,17 +351,55 @@ def _wind_direction(R_body_paper, scale=1.0):
     return direction
 
 
-def _residual_function(mu, nu, mu_dot, nu_dot, direction, whiten=False):
+def _residual_function(mu, nu, mu_dot, nu_dot, direction, whiten=False, A=None, rows=None):
     """Eq. 38 residuals over ``x = (omega, p1, p2)``, ``t = direction(p)``, and their Jacobian.
+
+    :func:`factors.foe_residual.foe_residual` written out with the rotational-flow matrix ``A``
+    (N, 2, 3) built once (given, or from ``mu, nu``); unwhitened, the Jacobian is one product
+    with ``rows`` (N, 12) of :func:`_foe_rows` (given, or built). The last evaluation with the
+    Jacobian is kept: asked again at the same ``x`` (as :func:`_linear_response` does at the
+    solution) it is returned, not recomputed.
 
     Returns ``residual(x, jac) -> (e (N,), de/dx (N, 5) or None)``.
     """
+    A = rotational_flow_matrix(mu, nu) if A is None else A
+    A0, A1, A2 = A[:, 0, :], A[:, 1, :], A.reshape(-1, 3)
+    if rows is None and not whiten:
+        rows = _foe_rows(mu, nu, mu_dot, nu_dot, A)
+    last = {}
+
     def residual(x, jac):
+        x = np.asarray(x, dtype=float)
+        key = x.tobytes()
+        if jac and last.get("x") == key:
+            return last["e"], last["J"]
         t, dt = direction(x[3:], jac)
-        H = [None, None] if jac else None
+        # foe_residual's arithmetic (its round-off on noise-free flow, too)
+        t1, t2, t3 = t
+        rot = (A2 @ x[:3]).reshape(-1, 2)
+        a, b = mu_dot - rot[:, 0], nu_dot - rot[:, 1]
+        g1, g2 = mu * t3 - t1, nu * t3 - t2
+        if not whiten:
+            e = a * g2 - b * g1
+            if not jac:
+                return e, None
+            # e is bilinear, e = rows @ kron(t, w) with w = (1, -omega): one product gives
+            # de/dx = rows @ d kron(t, w) / dx
+            J = rows @ _kron_jacobian(t, dt, np.array([1.0, -x[0], -x[1], -x[2]]))
+            last.update(x=key, e=e, J=J)
+            return e, J
         with np.errstate(divide="ignore", invalid="ignore"):
-            e = foe_residual(mu, nu, mu_dot, nu_dot, x[:3], t, H=H, whiten=whiten)
-        return (e, None) if not jac else (e, np.hstack([H[0], H[1] @ dt]))
+            s = np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-300)
+            e = (a * g2 - b * g1) / s
+            if not jac:
+                return e, None
+            J_om = (-A0 * g2[:, None] + A1 * g1[:, None]) / s[:, None]
+            de_dt = np.column_stack([b, -a, a * nu - b * mu])
+            ds_dt = np.column_stack([-g1, -g2, g1 * mu + g2 * nu]) / s[:, None]
+            de_dt = de_dt / s[:, None] - (e / s)[:, None] * ds_dt
+            J = np.concatenate([J_om, de_dt @ dt], axis=1)
+        last.update(x=key, e=e, J=J)
+        return e, J
     return residual
 
 
@@ -323,9 +408,15 @@ def _orient_forward(t, R_body_paper):
     return -t if (R_body_paper @ t)[0] < 0 else t
 
 
-def _sign_by_expansion(mu, nu, mu_dot, nu_dot, omega, t):
+def _sign_by_expansion(mu, nu, mu_dot, nu_dot, omega, t, A=None):
     """Sign ``t`` so translational flow expands away from the FOE (rejects the mirror)."""
-    return -t if np.sum(expansion(mu, nu, mu_dot, nu_dot, omega, t)) < 0 else t
+    if A is None:
+        return -t if np.sum(expansion(mu, nu, mu_dot, nu_dot, omega, t)) < 0 else t
+    # factors.foe_residual.expansion with A at hand
+    rot = (A.reshape(-1, 3) @ np.asarray(omega, dtype=float)).reshape(-1, 2)
+    t1, t2, t3 = t
+    ex = (mu_dot - rot[:, 0]) * (mu * t3 - t1) + (nu_dot - rot[:, 1]) * (nu * t3 - t2)
+    return -t if ex.sum() < 0 else t
 
 
 #: The Gram-matrix LM only brings the solution near the minimum; the residual form finishes.
@@ -376,32 +467,32 @@ def _linear_response(residual, x, t, mu, nu, whiten, dt_dp=None):
     H = J.T @ J
     dof = e.size - x.size
     out = {"G": None, "H": H, "cost": float(e @ e), "dof": dof, "sigma2_flow": np.nan}
-    if dof <= 0 or not np.all(np.isfinite(J)):
+    if dof <= 0 or not np.isfinite(J).all():
         return out
-    try:
-        G = -np.linalg.solve(H, np.hstack([J.T * d_md, J.T * d_nd]))
-    except np.linalg.LinAlgError:
+    with np.errstate(invalid="ignore"):  # singular H: NaN, no response
+        G = -solve_small(H, np.concatenate([J.T * d_md, J.T * d_nd], axis=1))
+    if not np.isfinite(G).all():
         return out
     s2 = float(ew @ ew) / dof
     bias = np.zeros(x.size)
     if not whiten and dt_dp is not None:
         # d|g_i|^2/dt = 2 (-g1, -g2, g1 mu + g2 nu)
         dN = 2.0 * s2 * np.array([-g1.sum(), -g2.sum(), (g1 * mu + g2 * nu).sum()]) @ dt_dp
-        bias = -0.5 * np.linalg.solve(H, np.r_[np.zeros(x.size - 2), dN])
+        bias[x.size - 2:] = dN
+        bias = -0.5 * solve_small(H, bias)
     out.update(G=G, sigma2_flow=s2, bias=bias)
     return out
 
 
 def _wind_angle_jacobian(d):
     """Jacobian (2, 3) of :func:`factors.frames.wind_angles_from_velocity` at body ``d`` (unit)."""
-    u, v, w = d
+    u, v, w = (float(c) for c in d)
     uw2 = u * u + w * w
-    d_alpha = np.array([-w, 0.0, u]) / uw2
-    d_beta = (np.array([0.0, 1.0, 0.0]) - v * d) / np.sqrt(uw2)
-    return np.vstack([d_alpha, d_beta])
+    s = math.sqrt(uw2)
+    return np.array([[-w / uw2, 0.0, u / uw2], [-(v * u) / s, (1.0 - v * v) / s, -(v * w) / s]])
 
 
-def _add_uncertainty(sol, R, mu, nu, mu_T, nu_T):
+def _add_uncertainty(sol, R, mu, nu, mu_T, nu_T, A=None):
     """Fill ``sol``'s covariances: rates always, alpha/beta where ``sol.t_cam`` is set.
 
     The flow noise is taken independent per feature and component with the variance estimated
@@ -410,26 +501,28 @@ def _add_uncertainty(sol, R, mu, nu, mu_T, nu_T):
     the rates this is ``sigma^2 (J^T J)^-1`` of the whitened cost (J1) or its heteroscedastic
     (sandwich) form for the unwhitened Eq. 38 residuals (J2, J3). J1 and J3 take alpha, beta
     from the parallax step: its direction responds to the flow directly and through the rates
-    (``T = flow - A omega``, Eqs. 27-28), both included.
+    (``T = flow - A omega``, Eqs. 27-28), both included. ``A`` (N, 2, 3): the features'
+    rotational-flow matrix, if already built.
     """
     resp = sol._response
     if resp is None or resp["G"] is None:
         return
     G, s2 = resp["G"], resp["sigma2_flow"]
-    sol.sigma_flow = float(np.sqrt(s2))
+    sol.sigma_flow = math.sqrt(s2)
     C = s2 * (G[:3] @ G[:3].T)
     sol.cov_omega_cam = C
-    sol.sigma_omega = np.sqrt(np.clip(np.diag(R @ C @ R.T), 0.0, None))
-    if not np.all(np.isfinite(sol.t_cam)):
+    sol.sigma_omega = np.sqrt(np.clip((R @ C @ R.T).diagonal(), 0.0, None))
+    if not np.isfinite(sol.t_cam).all():
         return
+    A = rotational_flow_matrix(mu, nu) if A is None else A
     try:
         with np.errstate(divide="ignore", invalid="ignore"):
-            _add_wind_uncertainty(sol, R, mu, nu, mu_T, nu_T, G, s2)
+            _add_wind_uncertainty(sol, R, mu, nu, mu_T, nu_T, G, s2, A)
     except np.linalg.LinAlgError:  # a singular line fit: no direction information
         sol.sigma_alpha = sol.sigma_beta = np.inf
 
 
-def _add_wind_uncertainty(sol, R, mu, nu, mu_T, nu_T, G, s2):
+def _add_wind_uncertainty(sol, R, mu, nu, mu_T, nu_T, G, s2, A):
     """Alpha/beta part of :func:`_add_uncertainty`."""
     resp = sol._response
     if sol.method == "j2":
@@ -437,8 +530,7 @@ def _add_wind_uncertainty(sol, R, mu, nu, mu_T, nu_T, G, s2):
         bias = resp["bias"][3:]
     else:
         B, K_mu, K_nu, b_par = foe_sensitivity(mu, nu, mu_T, nu_T, sol.t_cam, sol.foe_info,
-                                               sigma_flow=np.sqrt(s2))
-        A = rotational_flow_matrix(mu, nu)
+                                               sigma_flow=math.sqrt(s2))
         K_om = -(K_mu @ A[:, 0, :] + K_nu @ A[:, 1, :])
         K = np.hstack([K_mu, K_nu]) + K_om @ G[:3]
         Jw = _wind_angle_jacobian(R @ sol.t_cam) @ R @ B
@@ -447,19 +539,20 @@ def _add_wind_uncertainty(sol, R, mu, nu, mu_T, nu_T, G, s2):
     sol.bias_wind = bias
     cov = s2 * (K @ K.T)
     sol.cov_wind = cov
-    sig = np.sqrt(np.clip(np.diag(cov), 0, None))
+    sig = np.sqrt(np.clip(cov.diagonal(), 0, None))
     # the bound at both of the method's direction estimates (its own and the parallax
     # step's), the larger kept: where the two disagree the frame does not fix the direction
-    bound = _wind_sigma_bound(mu, nu, mu_T, nu_T, sol.omega_cam, sol.t_cam, R, s2)
-    if sol.method != "j2" and np.all(np.isfinite(sol.t_solver)):
-        bound = np.maximum(bound, _wind_sigma_bound(mu, nu, mu_T, nu_T, sol.omega_cam,
-                                                    sol.t_solver, R, s2))
+    if sol.method != "j2" and np.isfinite(sol.t_solver).all():
+        bound = _wind_sigma_bound(mu, nu, mu_T, nu_T, sol.omega_cam,
+                                  np.stack([sol.t_cam, sol.t_solver]), R, s2, A).max(axis=0)
+    else:
+        bound = _wind_sigma_bound(mu, nu, mu_T, nu_T, sol.omega_cam, sol.t_cam, R, s2, A)
     sig = np.maximum(sig, bound)
     sig[~np.isfinite(sig)] = np.inf
     sol.sigma_alpha, sol.sigma_beta = (float(x) for x in sig)
 
 
-def _wind_sigma_bound(mu, nu, mu_T, nu_T, omega, t, R, s2):
+def _wind_sigma_bound(mu, nu, mu_T, nu_T, omega, t, R, s2, A=None):
     """Standard deviations of alpha, beta that the frame's information allows at best, rad.
 
     The information matrix of ``(omega, direction)`` of the whitened Eq. 38 residuals (J1's
@@ -469,56 +562,76 @@ def _wind_sigma_bound(mu, nu, mu_T, nu_T, omega, t, R, s2):
     so a frame whose translational flow is noise alone has no direction information (infinite
     bound) however many features it has; without the correction its apparent information grows
     with their number. Returns ``inf`` when the corrected information is not positive definite.
+
+    ``t`` is one unit direction (3,) (returns shape (2,)) or several, (K, 3), evaluated in one
+    vectorised pass (returns (K, 2)); ``A`` (N, 2, 3) the rotational-flow matrix if at hand.
     """
-    B = tangent_basis(t)
-    g1, g2 = mu * t[2] - t[0], nu * t[2] - t[1]
+    T = np.asarray(t, dtype=float)
+    single = T.ndim == 1
+    T = T.reshape(-1, 3)
+    A = rotational_flow_matrix(mu, nu) if A is None else A
+    B = np.array([tangent_basis(tk) for tk in T])                   # (K, 3, 2)
+    g1, g2 = mu * T[:, 2:3] - T[:, 0:1], nu * T[:, 2:3] - T[:, 1:2]  # (K, N)
     gn = np.maximum(np.hypot(g1, g2), 1e-300)
-    # whitened e = (a g2 - b g1) / |g|, with (a, b) the translational flow
-    A = rotational_flow_matrix(mu, nu)
-    J_om = (-A[:, 0, :] * g2[:, None] + A[:, 1, :] * g1[:, None]) / gn[:, None]
-    ew = (mu_T * g2 - nu_T * g1) / gn
-    c = np.column_stack([nu_T, -mu_T, mu_T * nu - nu_T * mu])
-    ds_dt = np.column_stack([-g1, -g2, g1 * mu + g2 * nu]) / gn[:, None]
-    J_t = (c / gn[:, None] - (ew / gn)[:, None] * ds_dt) @ B
-    # the same Jacobian for unit radial translational flow: what sigma^2 adds to E[J_t^T J_t]
-    u1, u2 = g1 / gn, g2 / gn
-    k = (np.column_stack([u2, -u1, u1 * nu - u2 * mu]) / gn[:, None]) @ B
+    igc = (1.0 / gn)[:, None, :]
+    u1, u2 = (g1 / gn)[:, None, :], (g2 / gn)[:, None, :]           # unit ray from the FOE
+    # whitened e = (a g2 - b g1) / |g| = the translational flow (a, b) across the ray. Its
+    # Jacobian along a tangent basis vector b is r_T k_b: r_T the flow along the ray, k_b the
+    # same Jacobian for unit radial flow, (u1 be - u2 al) / |g| with al = mu b3 - b1,
+    # be = nu b3 - b2 (the part of it across the ray cancels against d|g|/dt)
+    al = mu * B[:, 2, :, None] - B[:, 0, :, None]                    # (K, 2, N)
+    be = nu * B[:, 2, :, None] - B[:, 1, :, None]
+    k = (u1 * be - u2 * al) * igc
+    r_T = mu_T * u1 + nu_T * u2
     # features near the FOE (|g| small) carry little direction information but much noise in
     # its estimate (|k| ~ 1/|g|): weights w <= 1 keep them from swamping it, and only lower
     # the information (every feature's true share is >= 0), so the bound stays a bound
-    w = np.sqrt(np.minimum(1.0, (gn / BOUND_FOE_RADIUS) ** 2))[:, None]
-    J = np.hstack([J_om, J_t]) * w
-    k = k * w
-    info = J.T @ J
-    info[3:, 3:] -= s2 * (k.T @ k)
-    # direction information after the rates are eliminated (Schur complement), tangent plane
-    try:
-        D = info[3:, 3:] - info[3:, :3] @ np.linalg.solve(info[:3, :3], info[:3, 3:])
-    except np.linalg.LinAlgError:
-        return np.full(2, np.inf)
-    evals, evecs = np.linalg.eigh(D)
-    # count it only beyond NULL_INFO_Z standard deviations of what noise alone would show along
-    # each eigen-direction u: var of sum (T_rad^2 - sigma^2) (u.k)^2 is 2 sigma^4 sum (u.k)^4
-    null_sd = s2 * np.sqrt(2.0 * np.sum((k @ evecs) ** 4, axis=0))
-    if not np.all(evals > NULL_INFO_Z * null_sd):
-        return np.full(2, np.inf)
-    cov = s2 * (evecs / evals) @ evecs.T
-    Jw = _wind_angle_jacobian(R @ t) @ R @ B
-    return np.sqrt(np.clip(np.diag(Jw @ cov @ Jw.T), 0, None))
+    w = np.minimum(1.0, gn / BOUND_FOE_RADIUS)[:, None, :]
+    # rows: de/d omega (3), de/d direction (2), and k, what sigma^2 adds to E[J_t^T J_t]
+    # (K, 7, N), weighted
+    M = np.concatenate([A[:, 1, :].T * u1 - A[:, 0, :].T * u2, r_T * k, k], axis=1) * w
+    Gm = M @ np.swapaxes(M, 1, 2)                                   # (K, 7, 7)
+    info = Gm[:, :5, :5]
+    info[:, 3:, 3:] -= s2 * Gm[:, 5:, 5:]
+    # direction information after the rates are eliminated (Schur complement), tangent plane;
+    # a singular rate block gives NaN, hence no bound
+    with np.errstate(invalid="ignore", divide="ignore"):
+        D = info[:, 3:, 3:] - info[:, 3:, :3] @ solve_small(info[:, :3, :3], info[:, :3, 3:])
+        # eigh of the 2 x 2 blocks in closed form (lower triangle, as np.linalg.eigh)
+        evals, evecs = symmetric_eig2(D[:, 0, 0], D[:, 1, 0], D[:, 1, 1])
+        # count it only beyond NULL_INFO_Z standard deviations of what noise alone would show
+        # along each eigen-direction u: var of sum (T_rad^2 - sigma^2) (u.k)^2 is
+        # 2 sigma^4 sum (u.k)^4
+        uk = np.swapaxes(evecs, 1, 2) @ M[:, 5:, :]
+        uk *= uk
+        null_sd = s2 * np.sqrt(2.0 * (uk * uk).sum(axis=2))               # (K, 2)
+        # alpha, beta variances: diag(Jw V diag(1 / evals) V^T Jw^T) s2, Jw (K, 2, 2)
+        Jw = np.array([_wind_angle_jacobian(d) for d in T @ R.T]) @ R @ B
+        JV = Jw @ evecs
+        var = s2 * (JV * JV / evals[:, None, :]).sum(axis=2)
+    ok = (evals > NULL_INFO_Z * null_sd).all(axis=1)
+    out = np.where(ok[:, None], np.sqrt(np.maximum(var, 0.0)), np.inf)
+    return out[0] if single else out
 
 
 # ---------------------------------------------------------------- J3
 
-def _solve_j3_step1(mu, nu, mu_dot, nu_dot, **lm):
-    S = foe_gram(mu, nu, mu_dot, nu_dot)
-    T = np.column_stack([_J3_GRID, np.ones(len(_J3_GRID))])
-    omega, cost = _reduced_costs(S, T)
+#: The J3 grid as homogeneous directions and their products (see :func:`_reduced_costs`).
+_J3_T = np.column_stack([_J3_GRID, np.ones(len(_J3_GRID))])
+_J3_TT = (_J3_T[:, :, None] * _J3_T[:, None, :]).reshape(-1, 9)
+
+
+def _solve_j3_step1(mu, nu, mu_dot, nu_dot, A=None, **lm):
+    A = rotational_flow_matrix(mu, nu) if A is None else A
+    rows = _foe_rows(mu, nu, mu_dot, nu_dot, A)
+    S = rows.T @ rows  # foe_gram
+    omega, cost = _reduced_costs(S, _J3_T, _J3_TT)
     k = int(np.argmin(cost))
     x0 = np.concatenate([omega[k], _J3_GRID[k]])
-    res = levenberg_marquardt_normal(lambda x, jac: _gram_normal(S, x, jac, _plane_direction),
-                                     x0, **_GRAM_LM)
+    res = levenberg_marquardt_normal(lambda x, jac: _gram_normal_plane(S, x, jac), x0,
+                                     **_GRAM_LM)
     # polish on the residuals themselves: the Gram form squares the conditioning
-    residual = _residual_function(mu, nu, mu_dot, nu_dot, _plane_direction)
+    residual = _residual_function(mu, nu, mu_dot, nu_dot, _plane_direction, A=A, rows=rows)
     res2 = levenberg_marquardt(residual, res.x, **lm)
     res2.n_iter += res.n_iter
     return res2, residual
@@ -548,26 +661,42 @@ def solve_j3_rates(flow, **options):
     return sol.omega_cam, sol.t_solver, sol.cost
 
 
-def _j3(flow, **options):
+def _j3(flow, A=None, **options):
     mu, nu, md, nd = _arrays(flow)
-    res, residual = _solve_j3_step1(mu, nu, md, nd, **_lm_options(options))
+    A = rotational_flow_matrix(mu, nu) if A is None else A
+    res, residual = _solve_j3_step1(mu, nu, md, nd, A, **_lm_options(options))
     omega = res.x[:3]
-    t = np.array([res.x[3], res.x[4], 1.0])
-    t = _sign_by_expansion(mu, nu, md, nd, omega, t / np.linalg.norm(t))
+    h = np.array([res.x[3], res.x[4], 1.0])
+    t = _sign_by_expansion(mu, nu, md, nd, omega, h / math.sqrt(h @ h), A)
     sol = FrameSolution("j3", "ok" if res.converged else "not_converged", len(mu),
                         omega_cam=omega, t_solver=t, cost=res.cost, converged=res.converged,
                         n_iter=res.n_iter)
-    sol._response = _linear_response(residual, res.x, np.array([res.x[3], res.x[4], 1.0]),
-                                     mu, nu, whiten=False,
-                                     dt_dp=_plane_direction(res.x[3:], True)[1])
+    sol._response = _linear_response(residual, res.x, h, mu, nu, whiten=False,
+                                     dt_dp=_PLANE_DT)
     return sol
 
 
 # ---------------------------------------------------------------- J2
 
+_GRID_DIRECTIONS = {}
+
+
+def _grid_directions(name, grid, R_body_paper):
+    """Camera-axis directions (K, 3) of an (alpha, beta) grid (K, 2) for one mount, kept per
+    mount (a log has one; ~3 us per grid point otherwise, every frame). Not to be modified."""
+    key = (name, np.asarray(R_body_paper, dtype=float).tobytes())
+    T = _GRID_DIRECTIONS.get(key)
+    if T is None:
+        if len(_GRID_DIRECTIONS) > 64:
+            _GRID_DIRECTIONS.clear()
+        T = _GRID_DIRECTIONS[key] = np.stack(
+            [velocity_direction_from_wind_angles(a, b) for a, b in grid]) @ R_body_paper
+    return T
+
+
 def _j2_gram_solution(S, R_body_paper):
     """J2's minimiser ``(omega, alpha, beta)`` to Gram-matrix precision: grid, then LM."""
-    T = np.stack([velocity_direction_from_wind_angles(a, b) for a, b in _AB_GRID]) @ R_body_paper
+    T = _grid_directions("j2", _AB_GRID, R_body_paper)
     omega, cost = _reduced_costs(S, T)
     k = int(np.argmin(cost))
     direction = _wind_direction(R_body_paper)
@@ -578,9 +707,11 @@ def _j2_gram_solution(S, R_body_paper):
 
 def _j2(flow, R_body_paper, trim_speed, **options):
     mu, nu, md, nd = _arrays(flow)
-    x0 = _j2_gram_solution(foe_gram(mu, nu, md, nd), R_body_paper)
+    A = rotational_flow_matrix(mu, nu)
+    rows = _foe_rows(mu, nu, md, nd, A)
+    x0 = _j2_gram_solution(rows.T @ rows, R_body_paper)
     direction = _wind_direction(R_body_paper, trim_speed)
-    residual = _residual_function(mu, nu, md, nd, direction)
+    residual = _residual_function(mu, nu, md, nd, direction, A=A, rows=rows)
     res = levenberg_marquardt(residual, x0, **_lm_options(options))
     omega = res.x[:3]
     t = _orient_forward(direction(res.x[3:], False)[0] / trim_speed, R_body_paper)
@@ -637,7 +768,7 @@ _J1_GRID = np.array(np.meshgrid(np.deg2rad(_J1_GRID_DEG), np.deg2rad(_J1_GRID_DE
 
 def _j1(flow, R_body_paper, trim_speed, **options):
     mu, nu, md, nd = _arrays(flow)
-    T = np.stack([velocity_direction_from_wind_angles(a, b) for a, b in _J1_GRID]) @ R_body_paper
+    T = _grid_directions("j1", _J1_GRID, R_body_paper)
     omega, cost = _j1_grid(mu, nu, md, nd, T)
     direction = _wind_direction(R_body_paper)
     residual = _residual_function(mu, nu, md, nd, direction, whiten=True)
@@ -691,9 +822,32 @@ def _usable_flow(flow):
 
 
 def _collinear(mu, nu):
-    P = np.column_stack([mu - mu.mean(), nu - nu.mean()])
-    s = np.linalg.svd(P, compute_uv=False)
-    return not s[-1] > 1e-9 * max(s[0], 1e-300)
+    """True if the features lie on one image line: the singular values of the centred
+    positions (N, 2), ``s_min <= 1e-9 s_max``. They are the spreads along and across the
+    principal axis, whose angle comes from the 2 x 2 scatter matrix; measured on the features
+    themselves, the spread across stays accurate to ~1e-16 ``s_max`` (an eigenvalue of the
+    scatter matrix would resolve only ~1e-8)."""
+    x, y = mu - mu.sum() / mu.size, nu - nu.sum() / nu.size
+    th = 0.5 * math.atan2(2.0 * float(x @ y), float(x @ x) - float(y @ y))
+    c, s = math.cos(th), math.sin(th)
+    along, across = c * x + s * y, c * y - s * x
+    return not math.sqrt(across @ across) > 1e-9 * max(math.sqrt(along @ along), 1e-300)
+
+
+_ROTATION_CHECKED = {}
+
+
+def _is_rotation_cached(R):
+    """:func:`factors.frames.is_rotation`, remembered per matrix (a log has one mount)."""
+    if R.shape != (3, 3):
+        return is_rotation(R)
+    key = R.tobytes()
+    ok = _ROTATION_CHECKED.get(key)
+    if ok is None:
+        if len(_ROTATION_CHECKED) > 64:
+            _ROTATION_CHECKED.clear()
+        ok = _ROTATION_CHECKED[key] = bool(is_rotation(R))
+    return ok
 
 
 def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **options):
@@ -707,7 +861,7 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
     if unknown:
         raise TypeError(f"unknown option(s) {sorted(unknown)}; known: {sorted(_OPTION_NAMES)}")
     R = np.asarray(R_body_paper, dtype=float)
-    if not is_rotation(R):
+    if not _is_rotation_cached(R):
         raise ValueError("R_body_paper must be a 3x3 rotation matrix")
     if trim_speed_m_s is not None:
         try:
@@ -735,18 +889,21 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
     mu, nu, md, nd = _arrays(flow)
     if _collinear(mu, nu):
         return FrameSolution(method, "collinear_features", n)
+    A = rotational_flow_matrix(mu, nu)
     if method == "j3":
-        sol = _j3(flow, **options)
+        sol = _j3(flow, A, **options)
     elif method == "j2":
         sol = _j2(flow, R, float(trim_speed_m_s), **options)
     else:
         sol = _j1(flow, R, float(trim_speed_m_s), **options)
-    if not np.all(np.isfinite(sol.omega_cam)):
+    if not np.isfinite(sol.omega_cam).all():
         sol.status = "not_converged"
         return sol
     sol.omega_body = R @ sol.omega_cam
     min_parallax = options.get("min_parallax", 1e-6)
-    mu_T, nu_T, _ = translational_flow_estimate(mu, nu, md, nd, sol.omega_cam)
+    # translational_flow_estimate with A at hand
+    rot = (A.reshape(-1, 3) @ np.asarray(sol.omega_cam, dtype=float)).reshape(-1, 2)
+    mu_T, nu_T = md - rot[:, 0], nd - rot[:, 1]
     placed = True
     if method in ("j1", "j3"):
         t, info = fit_foe(mu, nu, mu_T, nu_T, keep=options.get("keep", 0.25),
@@ -758,7 +915,7 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
         placed = bool(np.max(np.hypot(mu_T, nu_T)) > min_parallax)
         if not placed:
             sol.t_cam = np.full(3, np.nan)
-    _add_uncertainty(sol, R, mu, nu, mu_T, nu_T)
+    _add_uncertainty(sol, R, mu, nu, mu_T, nu_T, A)
     # the FOE is placed only if it is known to within max_wind_sigma_rad: below that little
     # translational flow is left over the flow noise (far scenes, near-pure rotation)
     if placed and not max(sol.sigma_alpha, sol.sigma_beta) <= max_sigma:

@@ -4,8 +4,10 @@ The core works on the normal equations: the caller returns the cost ``sum r^2``,
 half ``g = J^T r`` and the Gauss-Newton matrix ``H = J^T J``. That lets a caller who has reduced
 its data to a small Gram matrix (the per-frame FOE solvers do) run every iteration at a cost
 independent of the number of features. :func:`levenberg_marquardt` wraps the usual residual +
-Jacobian form.
+Jacobian form. :func:`solve_small` and :func:`eigh_small` are ``np.linalg.solve`` and
+``np.linalg.eigh`` for the many tiny systems of a frame, without their per-call overhead.
 """
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,8 +48,54 @@ def _gradient_small(cost, g, H, gtol):
     """MINPACK-style test: every Jacobian column nearly orthogonal to the residual."""
     if cost <= 0.0:
         return True
-    scale = np.sqrt(np.maximum(np.diag(H), 1e-300) * cost)
-    return bool(np.max(np.abs(g) / scale) <= gtol)
+    scale = np.sqrt(np.maximum(H.diagonal(), 1e-300) * cost)
+    return bool((np.abs(g) / scale).max() <= gtol)
+
+
+try:
+    # the gufunc behind np.linalg.solve: its Python wrapper's checks cost ~3 us of the ~4 us a
+    # 5 x 5 solve takes, and LM solves two or more per iteration
+    from numpy.linalg._umath_linalg import eigh_lo as _eigh_lo, solve as _solve, solve1 as _solve1
+    _solve1(np.eye(2), np.ones(2), signature="dd->d")
+    _solve(np.eye(2), np.ones((2, 1)), signature="dd->d")
+    _eigh_lo(np.eye(2), signature="d->dd")
+except (ImportError, AttributeError, TypeError):  # pragma: no cover - other numpy versions
+    _solve1 = None
+
+
+def solve_small(a, b):
+    """``np.linalg.solve(a, b)`` for small systems, NaN where ``a`` is singular.
+
+    Same LAPACK routine and result as :func:`numpy.linalg.solve` (``a`` (..., n, n); ``b``
+    (n,) a vector, else (..., n, k)), without its ~3 us of per-call checks; a singular system
+    gives NaNs (that system only, in a stack; the whole stack where numpy lacks the gufuncs)
+    instead of ``LinAlgError``: call it inside ``np.errstate(invalid="ignore")`` to keep that
+    quiet.
+    """
+    if _solve1 is not None:
+        if np.ndim(b) == 1:
+            return _solve1(a, b, signature="dd->d")
+        return _solve(a, b, signature="dd->d")
+    try:
+        return np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        sa, sb = np.shape(a), np.shape(b)
+        shape = (np.broadcast_shapes(sa[:-2], ()) + sa[-1:] if len(sb) == 1
+                 else np.broadcast_shapes(sa[:-2], sb[:-2]) + sb[-2:])
+        return np.full(shape, np.nan)
+
+
+def eigh_small(a):
+    """``np.linalg.eigh(a)`` (lower triangle; ascending eigenvalues, eigenvectors in columns)
+    for small symmetric ``a`` (..., n, n), without its ~3 us of per-call checks; NaN where
+    LAPACK does not converge (call it inside ``np.errstate(invalid="ignore")`` to keep that
+    quiet) instead of ``LinAlgError``."""
+    if _solve1 is not None:
+        return _eigh_lo(a, signature="d->dd")
+    try:
+        return np.linalg.eigh(a)
+    except np.linalg.LinAlgError:  # pragma: no cover
+        return np.full(np.shape(a)[:-1], np.nan), np.full(np.shape(a), np.nan)
 
 
 def levenberg_marquardt_normal(normal, x0, *, max_iter=100, gtol=1e-10, xtol=1e-12,
@@ -84,37 +132,38 @@ def levenberg_marquardt_normal(normal, x0, *, max_iter=100, gtol=1e-10, xtol=1e-
     if not np.isfinite(cost):
         return LMResult(x, float(cost), H, g, 0, False, "infeasible_start")
     lam = lambda0
-    for it in range(1, max_iter + 1):
-        if _gradient_small(cost, g, H, gtol):
-            return LMResult(x, cost, H, g, it - 1, True, "gtol")
-        d = np.maximum(np.diag(H), 1e-12 * max(np.max(np.diag(H)), 1e-300))
-        try:
-            dx_gn = np.linalg.solve(H, -g)
+    eye = np.eye(x.size)
+    # singular systems give NaN steps (rejected like infeasible ones), quietly
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for it in range(1, max_iter + 1):
+            if _gradient_small(cost, g, H, gtol):
+                return LMResult(x, cost, H, g, it - 1, True, "gtol")
+            h = H.diagonal()
+            d = np.maximum(h, 1e-12 * max(h.max(), 1e-300))
+            minus_g = -g
+            dx_gn = solve_small(H, minus_g)
             # cost(x + dx) ~ cost + 2 g.dx + dx' H dx for the Gauss-Newton model
-            predicted = -(2.0 * g @ dx_gn + dx_gn @ H @ dx_gn)
-            if np.isfinite(predicted) and predicted <= ftol * cost:
+            predicted = -(2.0 * float(g @ dx_gn) + float(dx_gn @ H @ dx_gn))
+            if math.isfinite(predicted) and predicted <= ftol * cost:
                 return LMResult(x, cost, H, g, it - 1, True, "ftol")
-        except np.linalg.LinAlgError:
-            pass
-        while True:
-            try:
-                dx = np.linalg.solve(H + lam * np.diag(d), -g)
-            except np.linalg.LinAlgError:
-                dx = None
-            if dx is not None and np.all(np.isfinite(dx)):
-                x_new = x + dx
-                cost_new = normal(x_new, False)[0]
-                if np.isfinite(cost_new) and cost_new <= cost:
-                    break
-            lam *= 10.0
-            if lam > max_lambda:
-                return LMResult(x, cost, H, g, it, False, "no_decrease")
-        small_step = np.linalg.norm(dx) <= xtol * (np.linalg.norm(x) + xtol)
-        x = x_new
-        cost, g, H = normal(x, True)
-        lam = max(lam * 0.1, 1e-12)
-        if small_step:
-            return LMResult(x, cost, H, g, it, True, "xtol")
+            D = d * eye
+            while True:
+                dx = solve_small(H + lam * D, minus_g)
+                dx2 = float(dx @ dx)  # finite exactly when dx is (short of overflow)
+                if math.isfinite(dx2):
+                    x_new = x + dx
+                    cost_new = normal(x_new, False)[0]
+                    if math.isfinite(cost_new) and cost_new <= cost:
+                        break
+                lam *= 10.0
+                if lam > max_lambda:
+                    return LMResult(x, cost, H, g, it, False, "no_decrease")
+            small_step = math.sqrt(dx2) <= xtol * (math.sqrt(x @ x) + xtol)
+            x = x_new
+            cost, g, H = normal(x, True)
+            lam = max(lam * 0.1, 1e-12)
+            if small_step:
+                return LMResult(x, cost, H, g, it, True, "xtol")
     return LMResult(x, cost, H, g, max_iter, False, "max_iter")
 
 

@@ -27,11 +27,17 @@ the FOE is within about 87 degrees of the optical axis, otherwise homogeneously 
 (smallest eigenvector), which stays well posed as ``t3 -> 0``. The sign of ``t`` is chosen so that
 translational flow expands away from the FOE (``u/d > 0``), which rejects the mirror solution.
 """
+import math
+
 import numpy as np
+
+from .least_squares import eigh_small, solve_small
 
 #: Below this ``|t3|`` (unit ``t``) the FOE-plane solve is replaced by the homogeneous one.
 PLANE_MIN_T3 = 0.05
 
+_EYE2 = np.eye(2)
+_EYE32 = np.eye(3)[:, :2]
 _WEIGHTS = ("parallax2", "inverse_variance", "parallax", "uniform")
 
 
@@ -76,17 +82,19 @@ def _solve_lines(n_lines, w):
     (ascending), and which form was used.
     """
     M = (n_lines * w[:, None]).T @ n_lines
-    evals, evecs = np.linalg.eigh(M)
+    with np.errstate(invalid="ignore"):
+        evals, evecs = eigh_small(M)
+    if not np.isfinite(evals).all():
+        raise np.linalg.LinAlgError("Eigenvalues did not converge")
     t = evecs[:, 0]
     form = "homogeneous"
     if abs(t[2]) >= PLANE_MIN_T3:
-        try:
-            F = np.linalg.solve(M[:2, :2], -M[:2, 2])
+        with np.errstate(invalid="ignore"):  # singular: NaN, stay homogeneous
+            F = solve_small(M[:2, :2], -M[:2, 2])
+        if np.isfinite(F).all():
             t = np.array([F[0], F[1], 1.0])
-            t /= np.linalg.norm(t)
+            t /= math.sqrt(t @ t)
             form = "plane"
-        except np.linalg.LinAlgError:
-            pass
     return t, evals, form
 
 
@@ -129,19 +137,18 @@ def fit_foe(mu, nu, mu_T, nu_T, keep=0.25, weight="parallax2", min_parallax=1e-6
         raise ValueError("mu, nu, mu_T, nu_T must be 1-D arrays of one length")
     mu, nu, mu_T, nu_T = arrays
     n = mu.size
-    info = {"status": "no_parallax", "index": np.zeros(0, dtype=int), "weights": np.zeros(0),
-            "form": "none", "foe": (np.nan, np.nan), "cost": np.nan}
-    nan3 = np.full(3, np.nan)
     finite = np.isfinite(mu) & np.isfinite(nu) & np.isfinite(mu_T) & np.isfinite(nu_T)
     p_all = np.where(finite, np.hypot(mu_T, nu_T), -1.0)
     n_usable = int(np.count_nonzero(p_all > min_parallax))
     if n_usable < 2:
-        return nan3, info
+        return _no_parallax()
     k = min(_keep_count(n, keep), n_usable)
     # largest parallax first; stable so ties keep input order (deterministic)
     index = np.argsort(-p_all, kind="stable")[:k]
     m, v, a, b, p = mu[index], nu[index], mu_T[index], nu_T[index], p_all[index]
-    lines = np.column_stack([b, -a, a * v - b * m]) / p[:, None]
+    lines = np.empty((k, 3))
+    lines[:, 0], lines[:, 1], lines[:, 2] = b, -a, a * v - b * m
+    lines /= p[:, None]
     w = _weights(weight, p)
     t, evals, form = _solve_lines(lines, w)
     if weight == "inverse_variance":
@@ -150,15 +157,22 @@ def fit_foe(mu, nu, mu_T, nu_T, keep=0.25, weight="parallax2", min_parallax=1e-6
         w = w / np.maximum(r * r, 1e-12 * max(np.max(r * r), 1e-300))
         t, evals, form = _solve_lines(lines, w)
     if not evals[1] > 1e-12 * max(evals[2], 1e-300):
-        return nan3, info
+        return _no_parallax()
     expansion = a * (m * t[2] - t[0]) + b * (v * t[2] - t[1])
-    if np.sum(expansion) < 0.0:
+    if expansion.sum() < 0.0:
         t = -t
     res = lines @ t
     foe = (t[0] / t[2], t[1] / t[2]) if t[2] != 0.0 else (np.inf, np.inf)
-    info.update(status="ok", index=index, weights=w, form=form, foe=foe,
-                cost=float(np.sum(w * res * res)))
+    info = {"status": "ok", "index": index, "weights": w, "form": form, "foe": foe,
+            "cost": float((w * res * res).sum())}
     return t, info
+
+
+def _no_parallax():
+    """:func:`fit_foe`'s answer when the FOE is not placed."""
+    return np.full(3, np.nan), {"status": "no_parallax", "index": np.zeros(0, dtype=int),
+                                "weights": np.zeros(0), "form": "none",
+                                "foe": (np.nan, np.nan), "cost": np.nan}
 
 
 def tangent_basis(t):
@@ -177,6 +191,41 @@ def tangent_basis(t):
     b1 = (b1[0] / n, b1[1] / n, b1[2] / n)
     b2 = (y * b1[2] - z * b1[1], z * b1[0] - x * b1[2], x * b1[1] - y * b1[0])
     return np.array([[b1[0], b2[0]], [b1[1], b2[1]], [b1[2], b2[2]]])
+
+
+def symmetric_eig2(a, b, c):
+    """Eigen-decomposition of symmetric 2 x 2 matrices ``[[a, b], [b, c]]`` in closed form.
+
+    What :func:`numpy.linalg.eigh` gives (up to the eigenvectors' signs) without its per-call
+    overhead of ~5 us, for the many 2 x 2 information matrices of a frame.
+
+    Parameters
+    ----------
+    a, b, c : float or array, shape (K,)
+        Entries (``b`` off the diagonal).
+
+    Returns
+    -------
+    evals : array, shape (2,) or (K, 2)
+        Ascending.
+    evecs : array, shape (2, 2) or (K, 2, 2)
+        Unit eigenvectors in the columns, in the order of ``evals``.
+    """
+    a, b, c = (np.asarray(x, dtype=float) for x in (a, b, c))
+    m, h = 0.5 * (a + c), 0.5 * (a - c)
+    r = np.hypot(h, b)
+    # the larger eigenvalue's vector is at angle th, tan(2 th) = 2 b / (a - c)
+    th = 0.5 * np.arctan2(b, h)
+    cs, sn = np.cos(th), np.sin(th)
+    evals = np.empty(m.shape + (2,))
+    evals[..., 0] = m - r
+    evals[..., 1] = m + r
+    evecs = np.empty(m.shape + (2, 2))
+    evecs[..., 0, 0] = -sn
+    evecs[..., 1, 0] = cs
+    evecs[..., 0, 1] = cs
+    evecs[..., 1, 1] = sn
+    return evals, evecs
 
 
 def foe_sensitivity(mu, nu, mu_T, nu_T, t, info, sigma_flow=None):
@@ -220,11 +269,12 @@ def foe_sensitivity(mu, nu, mu_T, nu_T, t, info, sigma_flow=None):
     # residual r_i = s_i * (c_i . t), c_i = (b, -a, a v - b m), s_i = sqrt(w_i) / p_i fixed
     s = np.sqrt(np.asarray(info["weights"], dtype=float)) / p
     B = tangent_basis(t)
-    c = np.column_stack([b, -a, a * v - b * m])
+    c = np.empty((idx.size, 3))
+    c[:, 0], c[:, 1], c[:, 2] = b, -a, a * v - b * m
     Jr = s[:, None] * (c @ B)                       # dr / d delta, (k, 2)
     g1, g2 = m * t[2] - t[0], v * t[2] - t[1]
     # c . t = a g2 - b g1: dr/da = s g2, dr/db = -s g1
-    P = np.linalg.solve(Jr.T @ Jr, Jr.T)            # d delta = -P dr, (2, k)
+    P = _solve_or_raise(Jr.T @ Jr, Jr.T)            # d delta = -P dr, (2, k)
     K_mu = np.zeros((2, mu.size))
     K_nu = np.zeros((2, mu.size))
     K_mu[:, idx] = -P * (s * g2)[None, :]
@@ -240,8 +290,8 @@ def foe_sensitivity(mu, nu, mu_T, nu_T, t, info, sigma_flow=None):
         grad_F = -2.0 * sigma_flow ** 2 * np.array([(s2 * G1).sum(), (s2 * G2).sum()])
         JF = s[:, None] * c[:, :2]
         N = JF.T @ JF
-        bias_F = -0.5 * np.linalg.solve(_noise_free_normal(N, sigma_flow, s2, idx.size), grad_F)
-        dt_dF = (np.eye(3) - np.outer(t, t))[:, :2] / np.linalg.norm(h) * np.sign(t[2])
+        bias_F = -0.5 * _solve_or_raise(_noise_free_normal(N, sigma_flow, s2, idx.size), grad_F)
+        dt_dF = (_EYE32 - t[:, None] * t[:2]) / math.sqrt(h @ h) * np.sign(t[2])
         bias = B.T @ dt_dF @ bias_F
     else:
         grad = 2.0 * sigma_flow ** 2 * (np.array([-(s2 * g1).sum(), -(s2 * g2).sum(),
@@ -258,5 +308,16 @@ def foe_sensitivity(mu, nu, mu_T, nu_T, t, info, sigma_flow=None):
 def _noise_free_normal(N, sigma_flow, s2, k):
     """``N`` (2, 2) of the plane-form fit minus what isotropic noise adds to it in expectation
     (``sigma^2 sum s^2 I``: ``c[:2] = (nu_T, -mu_T)``), if that stays positive definite."""
-    Nc = N - sigma_flow ** 2 * np.sum(s2) * np.eye(2)
-    return Nc if np.all(np.linalg.eigvalsh(Nc) > 0) else N
+    Nc = N - sigma_flow ** 2 * s2.sum() * _EYE2
+    # positive definite: the smaller eigenvalue (symmetric_eig2's formula, on floats) > 0
+    a, b, c = float(Nc[0, 0]), float(Nc[1, 0]), float(Nc[1, 1])
+    return Nc if 0.5 * (a + c) - math.hypot(0.5 * (a - c), b) > 0 else N
+
+
+def _solve_or_raise(a, b):
+    """``np.linalg.solve(a, b)`` (``LinAlgError`` if singular), without its per-call overhead."""
+    with np.errstate(invalid="ignore"):
+        x = solve_small(a, b)
+    if not np.isfinite(x).all() and np.isfinite(a).all() and np.isfinite(b).all():
+        raise np.linalg.LinAlgError("Singular matrix")
+    return x
