@@ -16,11 +16,20 @@ defaults (whitened vs raw residual, robust kernel on clean and outlier data, rat
 spectral densities, ``max_features``), on an F-16-like manoeuvre: rates up to 1.5 rad/s that
 change within 0.5 s, uniform +-0.5 px pixel noise as in the paper.
 
-Flows are made directly from the flow model (Eqs. 15a-15b) at random image points and depths,
-with the pixel noise carried through central differences, so logs of any size build quickly.
+``--flights`` prints the same figures on the simulated flights (``datasets.scenario``:
+``paper``, ``cruise``, ``low-slow``; noise-free and uniform +-0.5 px, seed 0): per-frame J3
+(``vgraph.frame_solvers.solve_log``), the default smoother and the fixed-lag smoother, RMS of
+p, q, r (deg/s, every frame) and alpha, beta (deg, frames with a finite estimate; ``@J3`` on the
+frames where J3 reports them), RMS of error / sigma, and CPU seconds. ``--flight-sweep`` adds the
+paper flight's sweep of the spectral densities behind the defaults.
+
+Synthetic flows are made directly from the flow model (Eqs. 15a-15b) at random image points and
+depths, with the pixel noise carried through central differences, so logs of any size build
+quickly.
 
 Usage: ``python benchmarks/bench_estimators.py [--frames 600 --features 100 --long-frames 6000
---large-frames 300 --large-features 2000 --lag 1.0] [--study] [--skip-speed]``
+--large-frames 300 --large-features 2000 --lag 1.0] [--study] [--flights] [--flight-sweep]
+[--skip-speed]``
 """
 import argparse
 import importlib.util
@@ -306,6 +315,10 @@ def study(args):
     for qa in (1e-6, 1e-5, 1e-4, 1e-3, 1e8):
         e, _ = _run(ge.SmootherEstimator(wind_angle_psd=qa), clean, cam, truth)
         print(f"wind_angle_psd {qa:8g}: {_fmt(e)}")
+    print("--- direction spectral density (rad^2/s)")
+    for qd in (1e-4, 1e-3, 3e-3, 1e-2, 1e8):
+        e, _ = _run(ge.SmootherEstimator(direction_psd=qd), clean, cam, truth)
+        print(f"direction_psd {qd:8g}: {_fmt(e)}")
     print("--- fixed-lag and isam2 vs smoother (defaults)")
     for name, est in (("smoother", ge.SmootherEstimator()), ("isam2", ge.IncrementalEstimator()),
                       ("fixed-lag 1 s", ge.FixedLagEstimator(lag_s=1.0))):
@@ -317,6 +330,74 @@ def study(args):
         e, el = _run(ge.SmootherEstimator(max_features=m, max_wind_features=max(25, m // 2)), big,
                      cam, truth_b)
         print(f"max_features {m:4d}: {_fmt(e)}  ({el:.2f} s)")
+
+
+_FLIGHT_COLUMNS = ("p_rad_s", "q_rad_s", "r_rad_s", "alpha_rad", "beta_rad")
+
+
+def flight_logs(name):
+    """{noise_px: (flows, camera, truth)} of scenario ``name``, noise-free and +-0.5 px."""
+    from datasets.scenario import load_scenario
+    from datasets.simulate import log_from_scene, simulate_scene
+    from vgraph.flow import log_flows
+
+    sc = load_scenario(name)
+    truth, _, obs = simulate_scene(sc)
+    out = {}
+    for noise in (0.0, 0.5):
+        log = log_from_scene(sc, truth, obs, noise_px=noise, seed=0)
+        out[noise] = (log_flows(log), log.camera, log.truth)
+    return out
+
+
+def flight_scores(columns, truth, mask=None):
+    """(RMS per column in deg/s or deg, RMS of error / sigma per column) over finite frames."""
+    rms, nerr = [], []
+    for name in _FLIGHT_COLUMNS:
+        e = columns[name] - np.interp(columns["t_s"], truth["t_s"], truth[name])
+        use = np.isfinite(e) if mask is None else np.isfinite(e) & mask
+        rms.append(np.rad2deg(np.sqrt(np.mean(e[use] ** 2))) if use.any() else np.nan)
+        z = e[use] / columns["sigma_" + name][use]
+        nerr.append(np.sqrt(np.mean(z ** 2)) if np.isfinite(z).any() else np.nan)
+    return rms, nerr
+
+
+def _flight_line(tag, columns, truth, cpu, j3_ok=None):
+    rms, nerr = flight_scores(columns, truth)
+    line = f"{tag:34s} {rms[0]:6.3f} {rms[1]:6.3f} {rms[2]:6.3f} | {rms[3]:6.2f} {rms[4]:6.2f}"
+    if j3_ok is not None:
+        at = flight_scores(columns, truth, j3_ok)[0]
+        line += f" (@J3 {at[3]:5.2f} {at[4]:5.2f})"
+    return line + f"  err/sigma {' '.join(f'{x:5.2f}' for x in nerr)}  {cpu:5.1f} s"
+
+
+def flights(args):
+    from vgraph.frame_solvers import solve_log
+    from vgraph.results import estimates_to_columns
+
+    print("--- simulated flights: RMS p q r deg/s | alpha beta deg; err/sigma p q r alpha beta")
+    for name in ("paper", "cruise", "low-slow"):
+        for noise, (flows, cam, truth) in flight_logs(name).items():
+            t0 = time.perf_counter()
+            j3 = estimates_to_columns(solve_log(flows, cam, "j3"))
+            cpu = time.perf_counter() - t0
+            ok = j3["status"] == "ok"
+            print(_flight_line(f"{name} {noise} px  per-frame J3", j3, truth, cpu, ok))
+            runs = [("smoother", ge.SmootherEstimator()),
+                    (f"fixed-lag {args.lag:g} s", ge.FixedLagEstimator(lag_s=args.lag))]
+            if args.flight_sweep and name == "paper":
+                for key, values in (("rate_psd", (3e-4, 3e-3, 3e-2, 3e-1)),
+                                    ("wind_angle_psd", (1e-4, 1e-3, 1e-2, 1e-1)),
+                                    ("direction_psd", (1e-4, 1e-3, 3e-3, 1e-2, 1e-1, 1.0)),
+                                    ("robust_threshold", (1.345, 3.0)),
+                                    ("max_features", (100, 2000))):
+                    runs += [(f"smoother {key}={v:g}", ge.SmootherEstimator(**{key: v}))
+                             for v in values]
+            for tag, est in runs:
+                t0 = time.perf_counter()
+                cols = estimates_to_columns(est.estimate(flows, cam))
+                cpu = time.perf_counter() - t0
+                print(_flight_line(f"{name} {noise} px  {tag}", cols, truth, cpu, ok), flush=True)
 
 
 def main(argv=None):
@@ -331,12 +412,18 @@ def main(argv=None):
     ap.add_argument("--lag", type=float, default=1.0)
     ap.add_argument("--study", action="store_true", help="accuracy figures behind the defaults")
     ap.add_argument("--study-frames", type=int, default=300)
+    ap.add_argument("--flights", action="store_true",
+                    help="accuracy and CPU on the simulated paper, cruise and low-slow flights")
+    ap.add_argument("--flight-sweep", action="store_true",
+                    help="with --flights: sweep the defaults on the paper flight")
     ap.add_argument("--skip-speed", action="store_true")
     args = ap.parse_args(argv)
     if not args.skip_speed:
         speed(args)
     if args.study:
         study(args)
+    if args.flights:
+        flights(args)
     return 0
 
 

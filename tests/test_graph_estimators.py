@@ -106,7 +106,8 @@ def test_smoother_beats_per_frame_j3_and_sigmas_are_consistent():
     est = ge.SmootherEstimator(params).estimate(flows, cam)
     w, a, b = _arrays(est)
     # per-frame references: each frame alone (no smoothness prior), and the paper's J3 if present
-    alone = ge.SmootherEstimator(params, rate_psd=1e8, wind_angle_psd=1e8).estimate(flows, cam)
+    alone = ge.SmootherEstimator(params, rate_psd=1e8, wind_angle_psd=1e8,
+                                 direction_psd=1e8).estimate(flows, cam)
     w1, a1, b1 = _arrays(alone)
     assert _rms(w - omega) * 1.5 < _rms(w1 - omega)
     assert _rms(a - alpha) * 1.5 < _rms(a1 - alpha)
@@ -219,3 +220,19 @@ def test_recovery_without_the_per_frame_solver(mode):
     tol = 5e-4 if mode == "fixed-lag" else 2e-4
     assert np.max(np.abs(w - omega)) < tol
     assert np.max(np.abs(a - alpha)) < tol and np.max(np.abs(b - beta)) < tol
+
+
+@pytest.mark.parametrize("sigma_px", [0.0, 0.5])
+def test_pixel_noise_is_estimated_from_the_data(sigma_px):
+    """With ``pixel_noise_px=None`` the flow noise comes from the frames solved alone: Gaussian
+    0.5 px gives 0.4-0.65 px; noise-free flow gives the floor ``MIN_PIXEL_NOISE_PX``."""
+    cam = _camera()
+    flows, *_ = _flows(cam, n_frames=30, n_features=100, sigma_px=sigma_px, seed=5)
+    setup = ge._prepare(flows, cam, ge.GraphParameters())
+    px = setup.sigma_flow * cam.fx * np.sqrt(2.0) / FPS
+    if sigma_px == 0.0:
+        assert px == pytest.approx(ge.MIN_PIXEL_NOISE_PX)
+    else:
+        assert 0.4 < px < 0.65
+    with pytest.raises(ValueError, match="pixel_noise_px"):
+        ge.GraphParameters(pixel_noise_px=0.0)

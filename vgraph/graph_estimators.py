@@ -6,7 +6,8 @@ Two stages, as the paper's Method 3, each a chain over the frames:
    ``Unit3`` key ``T(k)`` (translation direction, the paper's camera axes). Every selected feature
    gives an Eq. 38 factor over both (:mod:`factors.gtsam_factors`). Rates are chained by a random
    walk ``W(k+1) - W(k) ~ N(0, q_rate * dt)`` with ``q_rate`` the angular-acceleration spectral
-   density, rad^2/s^3; directions by ``T(k) -> T(k+1) ~ N(0, q_angle * dt)``.
+   density, rad^2/s^3; directions by ``T(k) -> T(k+1) ~ N(0, q_dir * dt)`` (its own density:
+   it also sets how far the direction may be traded against the rates where parallax is weak).
 2. **Wind-axis angles.** Per frame a ``Vector2`` key ``A(k) = (alpha, beta)`` (rad). The rates of
    stage one are held fixed and their rotational flow removed; the features with the largest
    translational flow (the paper's parallax step, Eqs. 27-30) give flow-line factors. Angles are
@@ -14,6 +15,13 @@ Two stages, as the paper's Method 3, each a chain over the frames:
 
 Per-feature noise is physical: a tracker's pixel noise ``sigma_px`` gives, by central differences,
 flow noise ``sigma_flow = sigma_px / f / (sqrt(2) dt)`` (1/s), the whitened residual's sigma.
+Unless given, ``sigma_flow`` is estimated from the log itself (frames solved alone): the priors
+weigh against the data only as much as the data deserve, so on noise-free flow the smoother
+reduces to the per-frame solve, and with noise it smooths.
+
+Levenberg-Marquardt stops once a step gains less than :data:`LM_COST_DECREASE_PER_DIM` per
+unknown (below what fitting the noise gives): past that point it only crawls along the
+weak-parallax frames' valleys where the rates trade against the direction.
 
 Three estimators share :class:`GraphParameters`:
 
@@ -49,8 +57,22 @@ LAYOUTS = ("frame", "feature")
 #: this (about 0.23 at the optimum; 2 means half the residuals beyond 2 sigma). A median, so
 #: a few outlier tracks do not trigger it.
 REFINE_MEDIAN_LOSS = 2.0
+#: Frames whose per-frame J3 residuals give the flow noise when ``pixel_noise_px`` is None.
+NOISE_SAMPLE_FRAMES = 40
+#: Floor of the estimated track noise, px: noise-free simulated flow still carries the
+#: central differences' truncation error, and a zero sigma would make the priors irrelevant.
+MIN_PIXEL_NOISE_PX = 0.01
+#: Track noise assumed when it cannot be estimated (no frame solved; the causal fixed-lag
+#: smoother, which may not look at the whole log), px.
+FALLBACK_PIXEL_NOISE_PX = 0.3
 #: Levenberg-Marquardt stops when the cost changes by less than this fraction.
 LM_RELATIVE_ERROR_TOL = 1e-6
+#: ... or by less than this many cost units (half chi^2) per tangent dimension of the unknowns.
+#: On the paper flight with 0.5 px noise, the tail of LM past that point (47 of 50 iterations,
+#: 40 s) crawled along the weak-parallax frames' ambiguity valleys (rates traded against the
+#: direction) and made every RMS worse: p, q, r 0.211, 0.247, 0.128 deg/s after 3 iterations,
+#: 0.225, 0.291, 0.160 after 50.
+LM_COST_DECREASE_PER_DIM = 0.1
 #: Extra iSAM2 iterations on the first frame, which starts from the nominal guess.
 FIRST_FRAME_EXTRA_UPDATES = 5
 
@@ -59,28 +81,66 @@ FIRST_FRAME_EXTRA_UPDATES = 5
 class GraphParameters:
     """Parameters shared by the factor-graph estimators (SI units, radians).
 
+    Defaults were chosen on the simulated flights (``benchmarks/bench_estimators.py --flights
+    --flight-sweep``; ``paper``: the F-16 manoeuvre of the paper, 20 s, roll rate changing at up
+    to 5.5 rad/s^2, alpha swinging 10 deg within 1 s, 6-9 s seeing only clutter 5-12 km away;
+    ``cruise``, ``low-slow``: gentler), noise-free and with the paper's +-0.5 px noise. Paper
+    flight, RMS p, q, r deg/s | alpha, beta deg (rates over all frames, angles where finite):
+
+    ======================  ===================================  ==================================
+    estimator               noise-free                           +-0.5 px
+    ======================  ===================================  ==================================
+    per-frame J3            0.072 0.026 0.008 | 0.024 0.047      0.242 0.351 0.182 | 2.52 1.82 [1]_
+    smoother, defaults      0.072 0.026 0.008 | 0.03 0.03        0.209 0.256 0.135 | 7.39 1.99 [2]_
+    ======================  ===================================  ==================================
+
+    .. [1] J3 reports alpha, beta on 127 of 601 frames (``no_parallax`` elsewhere).
+    .. [2] Over every frame; on J3's 127 frames 2.47 0.81 deg.
+
     Attributes
     ----------
-    pixel_noise_px : float
+    pixel_noise_px : float or None
         Standard deviation of a tracked feature's position, pixels (each axis). The paper's noisy
-        case, uniform +-0.5 px, has 0.29 px.
+        case, uniform +-0.5 px, has 0.29 px. Default None: estimated from the data (robust
+        spread of the whitened residuals of 40 frames solved alone, see
+        :data:`NOISE_SAMPLE_FRAMES`, floored at :data:`MIN_PIXEL_NOISE_PX`; the causal
+        fixed-lag smoother uses :data:`FALLBACK_PIXEL_NOISE_PX`: give it the tracker's noise).
+        Measured 0.32 px on the three flights' 0.5 px logs and the 0.01 px floor on noise-free
+        ones. A fixed 0.3 px on the noise-free paper log tells the graph its data are 900 times
+        less informative than they are: the priors then lag (the old defaults' noise-free deficit: p, q 0.127, 0.116 deg/s,
+        alpha 4.6 deg), and priors loose enough not to lag there (``direction_psd`` ~ 1) give
+        up the smoothing at 0.5 px (p, q, r 0.223 0.292 0.184 deg/s).
     rate_psd : float
         Spectral density of the body angular acceleration, rad^2/s^3: the rates' random walk has
-        ``sigma = sqrt(rate_psd * dt)`` per step. Default 3e-3, the best of 1e-4 .. 1e8 on an
-        F-16-like manoeuvre (rates to 1.5 rad/s changing within 0.5 s, +-0.5 px, 30 and 100
-        features per frame; ``benchmarks/bench_estimators.py --study``). Far below the
-        manoeuvre's true acceleration power: the data override the prior when rates change.
+        ``sigma = sqrt(rate_psd * dt)`` per step. Default 3e-3. Physical scale on the paper
+        flight, ``mean(d omega^2)/dt``: 0.027, 0.0024, 0.00013 for p, q, r (cruise, low-slow:
+        1e-3, 6e-4 for p); one isotropic value near q's, roll's larger changes carried by the
+        data. Paper at 0.5 px, p at 3e-4/3e-3/3e-2/0.3: 0.984 (lag)/0.209/0.223/0.228 deg/s;
+        noise-free no effect (p 0.072 throughout).
     wind_angle_psd : float
-        Spectral density of the wind-angle rates, rad^2/s, for ``(alpha, beta)`` and the direction
-        of translation: ``sigma = sqrt(wind_angle_psd * dt)`` per step. Default 1e-4, the best
-        of 1e-6 .. 1e8 on the same manoeuvre (alpha changing by 0.12 rad within 0.5 s).
+        Spectral density of the wind-axis angle rates, rad^2/s (stage two's ``(alpha, beta)``
+        walk, ``sigma = sqrt(wind_angle_psd * dt)`` per step). Default 1e-3, three times the
+        paper flight's ``mean(d alpha^2)/dt`` (3e-4; beta 6e-5). Paper, noise-free alpha
+        0.05/0.03/0.03 deg at 1e-4/1e-3/1e-2; at 0.5 px alpha over all frames 6.99/7.39/7.79
+        deg, on the frames where per-frame J3 reports it 2.60/2.47/2.40 (J3: 2.52): 1e-4 lags.
+    direction_psd : float
+        Spectral density of the change of stage one's translation direction ``T(k)`` (paper
+        camera axes), rad^2/s. Physically alpha and beta again, but its own parameter because it
+        also sets how far stage one may trade the direction against the rates, which is what a
+        weak-parallax frame is unsure of. Default 3e-3 (0.57 deg per frame at 30 Hz). Paper:
+        noise-free alpha 0.25/0.05/0.03/0.02 deg at 1e-4/1e-3/3e-3/1e-2 (the old defaults tied
+        it to ``wind_angle_psd`` = 1e-4: lag); at 0.5 px p, q, r 0.221 0.245 0.128 / 0.211 0.248
+        0.132 / 0.209 0.256 0.135 / 0.211 0.264 0.143 / 0.220 0.280 0.165 deg/s at 1e-4 / 1e-3 /
+        3e-3 / 1e-2 / 1e-1. On the synthetic 5%-outlier test (``tests/test_graph_estimators.py``)
+        the robust/clean rate-RMS ratio is 1.58/1.89/2.36 at 1e-3/3e-3/1e-2 (must stay below 2).
     robust_kernel : {"huber", "cauchy"} or None
         Kernel on every feature's residual. Default Huber: on clean data it matches least
         squares within 2% RMS; with 5% of tracks 20 px off it keeps the rates at 0.0023-0.0027
         rad/s RMS where least squares gives 0.017-0.020 (Cauchy: worse on clean data).
     robust_threshold : float
         Kernel threshold, in sigmas of the residual. Default 2.0: 1.345 costs 7% alpha RMS on
-        clean data, 3.0 lets outliers add 20-40%.
+        clean data, 3.0 lets outliers add 20-40%. Paper flight: no effect noise-free; at 0.5 px
+        p 0.217/0.209/0.208 deg/s at 1.345/2/3.
     whitened : bool
         Whitened residual (perpendicular translational flow, 1/s) or the raw Eq. 38. Default
         True: 5-20% lower RMS than raw on nose and 25-degree-tilted cameras.
@@ -89,6 +149,9 @@ class GraphParameters:
         image). Default 400: on 2000-feature frames, 25/100/400 features give q RMS
         0.034/0.0064/0.0024 rad/s and alpha RMS 0.46/0.10/0.045 deg for 0.61/0.54/0.63 s per
         150 frames (the per-frame factor's cost hardly grows with its rows).
+        Paper flight (up to 1800 features per frame in the first 3 s): noise-free no effect
+        (100/400/2000: p 0.072); at 0.5 px p, q, r 0.288 0.239 0.167 / 0.209 0.256 0.135 /
+        0.186 0.326 0.127 deg/s for 1.4/1.6/1.8 s noise-free CPU.
     max_wind_features : int
         Features with the largest translational flow used per frame in stage two (default 200,
         half of ``max_features``).
@@ -111,9 +174,10 @@ class GraphParameters:
         Initialise each frame from the per-frame J3 solve (``vgraph.frame_solvers``) when present.
     """
 
-    pixel_noise_px: float = 0.3
+    pixel_noise_px: float | None = None
     rate_psd: float = 3e-3
-    wind_angle_psd: float = 1e-4
+    wind_angle_psd: float = 1e-3
+    direction_psd: float = 3e-3
     robust_kernel: str | None = "huber"
     robust_threshold: float = 2.0
     whitened: bool = True
@@ -129,7 +193,12 @@ class GraphParameters:
     use_frame_solver: bool = True
 
     def __post_init__(self):
-        for name in ("pixel_noise_px", "rate_psd", "wind_angle_psd", "robust_threshold",
+        if self.pixel_noise_px is not None and not (np.isfinite(self.pixel_noise_px)
+                                                    and self.pixel_noise_px > 0):
+            raise ValueError(f"GraphParameters.pixel_noise_px must be positive and finite or "
+                             f"None, got {self.pixel_noise_px!r}")
+        for name in ("rate_psd", "wind_angle_psd", "direction_psd",
+                     "robust_threshold",
                      "initial_rate_sigma", "initial_angle_sigma", "relinearize_threshold"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -209,12 +278,11 @@ def _validate(flows, camera):
     return flows, t
 
 
-def _prepare(flows, camera, params):
+def _prepare(flows, camera, params, causal=False):
     flows, t = _validate(flows, camera)
     # The tracker's frame interval: flows normally come one per frame.
     dt_nominal = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / 30.0
     focal = 0.5 * (float(camera.fx) + float(camera.fy))
-    sigma_flow = params.pixel_noise_px / focal / (np.sqrt(2.0) * dt_nominal)
     dt = np.concatenate([[dt_nominal], np.diff(t)])
     frames = []
     for k, flow in enumerate(flows):
@@ -225,7 +293,75 @@ def _prepare(flows, camera, params):
         if ok:
             usable = usable.subset(_select_features(usable, params.max_features))
         frames.append(_Frame(k, float(flow.t_s), usable, ok))
-    return _Setup(frames, camera.R_body_paper, sigma_flow, dt, params)
+    R = camera.R_body_paper
+    if params.pixel_noise_px is None and causal:
+        # the whole log is not known yet; and the first frame alone will not do: its flow is a
+        # one-sided difference, twice as noisy (0.72 px measured on the 0.5 px paper log)
+        sigma_flow = FALLBACK_PIXEL_NOISE_PX / (focal * np.sqrt(2.0) * dt_nominal)
+    elif params.pixel_noise_px is None:
+        sigma_flow = _estimated_flow_noise(frames, R, focal * np.sqrt(2.0) * dt_nominal, params)
+    else:
+        sigma_flow = params.pixel_noise_px / (focal * np.sqrt(2.0) * dt_nominal)
+    return _Setup(frames, R, sigma_flow, dt, params)
+
+
+def _estimated_flow_noise(frames, R, px_per_flow, params):
+    """Flow noise (1/s) from the data: the robust spread of the whitened Eq. 38 residuals at the
+    per-frame J3 solutions of up to :data:`NOISE_SAMPLE_FRAMES` frames spread over the log.
+
+    ``1.4826 * median |e|`` (the standard deviation of Gaussian noise, unmoved by a few outlier
+    tracks), inflated by ``sqrt(N / (N - 5))`` for the five fitted unknowns per frame, floored at
+    :data:`MIN_PIXEL_NOISE_PX`; then measured again after refitting those frames with the robust
+    whitened cost at that sigma. Without ``vgraph.frame_solvers`` in the tree, or with no frame
+    solved: :data:`FALLBACK_PIXEL_NOISE_PX`.
+
+    Parameters
+    ----------
+    frames : list of _Frame
+    R : array, shape (3, 3)
+        ``R_body_paper``.
+    px_per_flow : float
+        Pixels of track noise per unit (1/s) of flow noise, ``f sqrt(2) dt``.
+    params : GraphParameters
+
+    Returns
+    -------
+    float
+        Flow noise, 1/s.
+    """
+    usable = [f for f in frames if f.ok and len(f.flow) > 10]
+    pick = np.unique(np.linspace(0, len(usable) - 1, min(NOISE_SAMPLE_FRAMES, len(usable)))
+                     .round().astype(int)) if usable else []
+    residuals, solved, dof = [], [], 0.0
+    for i in pick:
+        frame = usable[i]
+        guess = _frame_solver_guess(frame, R)
+        if guess is None:
+            continue
+        f = frame.flow
+        e = foe_residual(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ guess[0], guess[1], whiten=True)
+        residuals.append(e)
+        solved.append((frame, guess))
+        dof += len(e) - 5.0
+    if not residuals:
+        return FALLBACK_PIXEL_NOISE_PX / px_per_flow
+    floor = MIN_PIXEL_NOISE_PX / px_per_flow
+    sigma = max(_robust_sigma(residuals, dof), floor)
+    # J3's least squares is pulled by outlier tracks, which inflates its residuals: refit the
+    # frames with the robust whitened cost at that sigma and measure again.
+    setup = _Setup(usable, R, sigma, None, params)
+    residuals = []
+    for (frame, guess) in solved:
+        omega, t = _refined_guess(frame, setup, *guess)
+        f = frame.flow
+        residuals.append(foe_residual(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega, t,
+                                      whiten=True))
+    return max(_robust_sigma(residuals, dof), floor)
+
+
+def _robust_sigma(residuals, dof):
+    e = np.concatenate(residuals)
+    return 1.4826 * float(np.median(np.abs(e))) * np.sqrt(len(e) / max(dof, 1.0))
 
 
 # --------------------------------------------------------------------------- initial values
@@ -397,7 +533,7 @@ def _angle_walk(k, setup):
 def _direction_walk(k_prev, k, setup):
     t_prev, t_k = setup.frames[k_prev].t_s, setup.frames[k].t_s
     return gf.direction_between_factor(T(k_prev), T(k),
-                                       np.sqrt(setup.params.wind_angle_psd * (t_k - t_prev)))
+                                       np.sqrt(setup.params.direction_psd * (t_k - t_prev)))
 
 
 def _angles_of_direction(t_cam, R):
@@ -520,7 +656,9 @@ def _lm(graph, values, params):
     lm.setMaxIterations(int(params.max_iterations))
     # 1e-6 of the cost is far below the noise; tighter tolerances only add damped retries.
     lm.setRelativeErrorTol(LM_RELATIVE_ERROR_TOL)
-    lm.setAbsoluteErrorTol(1e-12)
+    # Stop once a step gains less than LM_COST_DECREASE_PER_DIM per unknown: such gains are
+    # below what fitting the noise alone gives (chi^2 drops by ~1/2 per freed unknown).
+    lm.setAbsoluteErrorTol(LM_COST_DECREASE_PER_DIM * float(values.dim()))
     return gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
 
 
@@ -533,6 +671,9 @@ def _marginals(graph, result):
 
 class _GraphEstimator:
     """Common interface: ``estimate(flows, camera, progress=False) -> list[FrameEstimate]``."""
+
+    #: A causal estimator may not estimate the pixel noise from the whole log.
+    _causal = False
 
     def __init__(self, params=None, **overrides):
         params = GraphParameters() if params is None else params
@@ -557,7 +698,7 @@ class _GraphEstimator:
         list of FrameEstimate
             One per flow, in order; body axes. Status ``ok`` or ``prior_only``.
         """
-        setup = _prepare(flows, camera, self.params)
+        setup = _prepare(flows, camera, self.params, causal=self._causal)
         return self._run(setup, progress)
 
 
@@ -648,6 +789,8 @@ class FixedLagEstimator(_GraphEstimator):
     **overrides
         Fields of :class:`GraphParameters` to change.
     """
+
+    _causal = True
 
     def __init__(self, lag_s=1.0, params=None, **overrides):
         super().__init__(params, **overrides)
