@@ -1,8 +1,8 @@
-"""Feature selection: spread over the image, preference for large flow, determinism."""
+"""Feature selection: spread over the image, an unbiased per-track preference, determinism."""
 import numpy as np
 import pytest
 
-from vgraph.feature_selection import select_features
+from vgraph.feature_selection import select_features, track_key
 from vgraph.flow import FrameFlow
 
 
@@ -28,13 +28,15 @@ def test_every_occupied_bin_represented_and_best_of_each_first():
     flow.nu[:1500] = rng.uniform(0.4, 0.5, 1500)
     allb, _ = _bins(flow, np.arange(2000))
     occupied = np.unique(allb)
-    idx = select_features(flow, occupied.size)
-    _, chosen = _bins(flow, idx)
-    assert set(chosen) == set(occupied)
     mag = np.hypot(flow.mu_dot, flow.nu_dot)
-    for b in occupied:  # the one pick of each bin is its largest flow
-        members = np.flatnonzero(allb == b)
-        assert idx[chosen == b][0] == members[np.argmax(mag[members])]
+    for score in (None, mag):
+        idx = select_features(flow, occupied.size, score=score)
+        _, chosen = _bins(flow, idx)
+        assert set(chosen) == set(occupied)
+        pref = track_key(flow.track_id) if score is None else score
+        for b in occupied:  # the one pick of each bin is its most preferred
+            members = np.flatnonzero(allb == b)
+            assert idx[chosen == b][0] == members[np.argmax(pref[members])]
     idx = select_features(flow, 150)
     assert idx.size == 150 and np.unique(idx).size == 150
     _, chosen = _bins(flow, idx)
@@ -49,9 +51,11 @@ def test_deterministic_and_seeded_tie_break():
     flow = _flow(rng, 500)
     a = select_features(flow, 60, rng_seed=3)
     np.testing.assert_array_equal(a, select_features(flow, 60, rng_seed=3))
-    flow.mu_dot[:] = 1.0  # all ties: the seed decides
+    flow.mu_dot[:] = 1.0  # equal flows: the seed decides
     flow.nu_dot[:] = 0.0
     b1, b2 = select_features(flow, 60, rng_seed=0), select_features(flow, 60, rng_seed=1)
+    ties = select_features(flow, 60, rng_seed=0, score=np.ones(500))
+    assert not np.array_equal(ties, select_features(flow, 60, rng_seed=1, score=np.ones(500)))
     np.testing.assert_array_equal(b1, select_features(flow, 60, rng_seed=0))
     assert not np.array_equal(b1, b2)
 
@@ -87,3 +91,32 @@ def test_bad_input():
         select_features(flow, 5, score=np.ones(3))
     with pytest.raises(TypeError, match="FrameFlow"):
         select_features({"mu": []}, 5)
+
+
+def test_default_choice_is_the_same_tracks_from_frame_to_frame():
+    rng = np.random.default_rng(5)
+    flow = _flow(rng, 800)
+    later = flow.subset(rng.permutation(800)[:700])  # some tracks gone, order shuffled
+    later.mu_dot = rng.normal(size=700)              # new flows: they must not matter
+    first = set(flow.track_id[select_features(flow, 100, bins=(1, 1))])
+    second = set(later.track_id[select_features(later, 100, bins=(1, 1))])
+    assert len(first & second) >= 80  # ~700/800 of the first choice survive
+
+
+def test_default_choice_does_not_select_on_noise():
+    # Features with equal true flow and noisy measurements: preferring the largest measured
+    # flow keeps those whose noise lengthens it (biased); the default keeps noise centred.
+    rng = np.random.default_rng(6)
+    n, trials = 2000, 20
+    bias_default, bias_by_flow = [], []
+    for _ in range(trials):
+        flow = _flow(rng, n)
+        noise = rng.normal(scale=0.3, size=n)
+        flow.mu_dot = 1.0 + noise
+        flow.nu_dot = np.zeros(n)
+        mag = np.hypot(flow.mu_dot, flow.nu_dot)
+        bias_default.append(noise[select_features(flow, 400)].mean())
+        bias_by_flow.append(noise[select_features(flow, 400, score=mag)].mean())
+    standard_error = 0.3 / np.sqrt(400 * trials)
+    assert abs(np.mean(bias_default)) < 4 * standard_error
+    assert np.mean(bias_by_flow) > 0.2  # the selection bias the default avoids

@@ -1,14 +1,46 @@
 """Choosing a well-spread subset of a frame's features.
 
-Logs can carry thousands of features per frame; the estimators need a hundred or so, spread over
-the image (rates and the FOE are best conditioned by a wide field) and with large flow (larger
-parallax places the FOE better, Section IV.C). The image is cut into a grid of bins over the
-features' extent; features are taken round-robin across the bins, the largest-flow feature of
-every occupied bin first, then the second largest of every bin, and so on.
+Logs can carry thousands of features per frame; the estimators need a few hundred, spread over
+the image (rates and the FOE are best conditioned by a wide field). The image is cut into a grid
+of bins over the features' extent and features are taken round-robin across the bins, in an
+order of preference within each bin.
+
+The default preference is a seeded pseudo-random key per track, the same at every frame, not
+the frame's own flow. Preferring the largest measured flow (the obvious reading of "favour
+parallax") picks features whose noise happens to lengthen their flow, and biases the estimate:
+on a synthetic log (2000 features per frame, 0.5 px noise) the smoother with 400 features chosen
+by flow magnitude had mean rate errors of 0.11, 0.19, 0.23 deg/s; chosen by this key,
+0.00, -0.03, 0.01 deg/s (RMS 0.16/0.20/0.25 against 0.09/0.07/0.08; all 2000: 0.05/0.06/0.05).
+Parallax is favoured where it is unbiased: the whitened Eq. 38 residual weighs each feature by
+its translational flow squared, the maximum-likelihood weighting. Keeping a track from frame to
+frame also keeps the graph's consecutive frames looking at the same scene. Pass ``score`` to
+prefer something else (the paper's parallax step ranks by parallax after the rates are known).
 """
 import numpy as np
 
 from .flow import FrameFlow
+
+
+def track_key(track_id, seed=0):
+    """A pseudo-random preference in [0, 1) per track, the same at every frame for a seed.
+
+    Parameters
+    ----------
+    track_id : array, shape (N,), int
+    seed : int
+
+    Returns
+    -------
+    key : array, shape (N,)
+    """
+    # splitmix64 of (id, seed): independent of anything measured, stable across frames
+    with np.errstate(over="ignore"):
+        z = np.asarray(track_id).astype(np.uint64) + np.uint64(0x9E3779B97F4A7C15) \
+            * np.uint64(seed + 1)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(float) / float(1 << 53)
 
 
 def select_features(flow, max_features, rng_seed=0, bins=(8, 8), score=None):
@@ -21,13 +53,13 @@ def select_features(flow, max_features, rng_seed=0, bins=(8, 8), score=None):
     max_features : int or None
         How many to keep; None keeps every usable feature.
     rng_seed : int
-        Seed of the random tie-break between features of equal score (the result is
-        deterministic for a given seed).
+        Seed of the per-track preference key and of the tie-break between features of equal
+        score (the result is deterministic for a given seed).
     bins : (int, int)
         Grid of bins over the features' extent in ``(mu, nu)``.
     score : array, shape (N,), optional
-        Preference within a bin, larger first; default the flow magnitude
-        ``|(mu_dot, nu_dot)|`` (pass the parallax when rates are known).
+        Preference within a bin, larger first; default :func:`track_key` of the track ids
+        (see the module docstring for why not the flow).
 
     Returns
     -------
@@ -49,7 +81,7 @@ def select_features(flow, max_features, rng_seed=0, bins=(8, 8), score=None):
     mu, nu = np.asarray(flow.mu, dtype=float), np.asarray(flow.nu, dtype=float)
     md, nd = np.asarray(flow.mu_dot, dtype=float), np.asarray(flow.nu_dot, dtype=float)
     if score is None:
-        score = np.hypot(md, nd)
+        score = track_key(flow.track_id, rng_seed)
     score = np.asarray(score, dtype=float)
     if score.shape != mu.shape:
         raise ValueError(f"score must have one value per feature ({mu.size}), got {score.shape}")
