@@ -371,7 +371,8 @@ def _validate_estimates(where, cols):
     for name in ESTIMATE_SIGMA_COLUMNS:
         if name in cols:
             s = np.asarray(cols[name], dtype=float)
-            _check_finite(where, name, s, allow=np.isnan(s))
+            # NaN (empty): the method gives no sigma; +inf: the data carry no information
+            _check_finite(where, name, s, allow=np.isnan(s) | (s == np.inf))
             bad = s < 0
             if bad.any():
                 i = int(np.argmax(bad))

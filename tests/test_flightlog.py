@@ -243,6 +243,19 @@ def test_broken_estimates_are_rejected(tmp_path, kind):
         fl.read_estimates(_write(tmp_path, "estimates.csv", text))
 
 
+def test_infinite_sigma_round_trips_but_not_minus_infinity(tmp_path):
+    est = estimates_to_columns([FrameEstimate(t_s=0.0, omega=np.zeros(3), sigma_alpha=np.inf,
+                                              sigma_beta=np.inf, n_features=9,
+                                              status="no_parallax")])
+    fl.write_estimates(tmp_path / "estimates.csv", est)
+    back = fl.read_estimates(tmp_path / "estimates.csv")
+    assert back["sigma_alpha_rad"][0] == np.inf and np.isnan(back["sigma_p_rad_s"][0])
+    text = ("t_s,p_rad_s,q_rad_s,r_rad_s,alpha_rad,beta_rad,sigma_p_rad_s,status\n"
+            "0.0,0,0,0,0,0,-inf,ok\n")
+    with pytest.raises(fl.LogFormatError, match=r"line 2: non-finite value -inf"):
+        fl.read_estimates(_write(tmp_path, "estimates.csv", text))
+
+
 def test_negative_sigma_is_rejected(tmp_path):
     text = ("t_s,p_rad_s,q_rad_s,r_rad_s,alpha_rad,beta_rad,sigma_p_rad_s,status\n"
             "0.0,0,0,0,0,0,,ok\n0.1,0,0,0,0,0,-1,ok\n")
