@@ -52,6 +52,18 @@ def test_frames_not_ok_are_skipped_and_counted():
     assert res["skipped_by_status"] == {"too_few_features": 1, "diverged": 1}
 
 
+def test_rates_of_no_parallax_frames_count_but_not_their_missing_angles():
+    truth, slopes = _truth()
+    offsets = {n: [0.1, 0.2, 0.4] for n in QUANTITIES}
+    offsets["alpha"] = [0.1, np.nan, 0.4]
+    offsets["beta"] = [0.1, np.nan, 0.4]
+    status = ["ok", "no_parallax", "not_converged"]
+    res = evaluate(_estimates([0.0, 1.0, 2.0], slopes, offsets, status), truth)
+    assert res["p"]["n_used"] == 2 and res["p"]["norm2"] == pytest.approx(np.hypot(0.1, 0.2))
+    assert res["alpha"]["n_used"] == 1 and res["alpha"]["norm2"] == pytest.approx(0.1)
+    assert res["skipped_by_status"] == {"no_parallax": 1, "not_converged": 1}
+
+
 def test_nan_in_an_ok_frame_is_skipped_for_that_quantity_only():
     truth, slopes = _truth()
     offsets = {n: [0.1, 0.2] for n in QUANTITIES}

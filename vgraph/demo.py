@@ -84,11 +84,12 @@ def format_error_table(case, paper=None, title=""):
                                     else "".join(f"{'-':>9s}" for _ in QUANTITIES))
         lines.append(row)
     lines.append("RMS error (p, q, r in deg/s; alpha, beta in deg)")
-    lines.append(f"{'method':14s}" + "".join(f"{q:>9s}" for q in QUANTITIES) + "  frames ok")
+    lines.append(f"{'method':14s}" + "".join(f"{q:>9s}" for q in QUANTITIES)
+                 + "   frames: rates  angles")
     for label, err in case.errors.items():
-        n_ok = err[QUANTITIES[0]]["n_used"]
         lines.append(f"{label:14s}" + "".join(f"{np.rad2deg(err[q]['rms']):9.3f}"
-                                              for q in QUANTITIES) + f"  {n_ok:>9d}")
+                                              for q in QUANTITIES)
+                     + f"   {err['p']['n_used']:>13d} {err['alpha']['n_used']:>7d}")
     return "\n".join(lines)
 
 

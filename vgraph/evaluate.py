@@ -1,10 +1,14 @@
 """Accuracy of per-frame estimates against truth: the paper's "2-norm of total error" and RMS.
 
-Truth is interpolated linearly to the estimate times. Only frames whose status is ``ok`` (and
-whose estimate of a quantity is finite) count; everything is in SI units (rad/s, rad) and
-:func:`format_evaluation` converts to degrees for display.
+Truth is interpolated linearly to the estimate times. A quantity's error counts at every frame
+whose estimate of it is finite and whose status carries values
+(:data:`vgraph.results.STATUSES_WITH_VALUES`: ``ok``, ``no_parallax`` for its rates,
+``prior_only``), so each quantity reports its own frame count. Everything is in SI units
+(rad/s, rad); :func:`format_evaluation` converts to degrees for display.
 """
 import numpy as np
+
+from vgraph.results import STATUSES_WITH_VALUES
 
 #: Quantity -> (estimate/truth column, SI unit, display unit, display factor).
 QUANTITIES = {
@@ -77,13 +81,15 @@ def evaluate(estimates, truth, time_tolerance_s=1e-9):
     else:
         status = np.full(n, "ok", dtype=object)
     ok = status == "ok"
+    with_values = np.isin(status, STATUSES_WITH_VALUES)
     skipped = {}
     for s in status[~ok]:
         skipped[s] = skipped.get(s, 0) + 1
 
     result = {}
     for name, (col, unit, _, _) in QUANTITIES.items():
-        result[name] = _evaluate_one(name, col, unit, estimates, truth, t_est, t_true, ok)
+        result[name] = _evaluate_one(name, col, unit, estimates, truth, t_est, t_true,
+                                     with_values)
     result.update(n_frames=n, n_ok=int(ok.sum()), skipped_by_status=skipped)
     return result
 
@@ -99,7 +105,7 @@ def _absent(unit, reason, n):
             "max_abs": np.nan, "n_used": 0, "n_skipped": n}
 
 
-def _evaluate_one(name, col, unit, estimates, truth, t_est, t_true, ok):
+def _evaluate_one(name, col, unit, estimates, truth, t_est, t_true, with_values):
     n = len(t_est)
     if col not in truth:
         return _absent(unit, "not in truth", n)
@@ -110,7 +116,7 @@ def _evaluate_one(name, col, unit, estimates, truth, t_est, t_true, ok):
     if col not in estimates:
         return _absent(unit, "not in estimates", n)
     y_est = np.atleast_1d(np.asarray(estimates[col], dtype=float))
-    use = ok & np.isfinite(y_est)
+    use = with_values & np.isfinite(y_est)
     err = y_est[use] - np.interp(t_est[use], t_true[known], y_true[known])
     if name in _ANGLES:
         err = (err + np.pi) % (2.0 * np.pi) - np.pi

@@ -3,6 +3,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: Statuses whose finite values are estimates: ``no_parallax`` frames keep their rates and
+#: ``prior_only`` frames (the factor graph across a gap) their smoothed values.
+STATUSES_WITH_VALUES = ("ok", "no_parallax", "prior_only")
+
 #: Column order of ``estimates.csv``.
 ESTIMATE_COLUMNS = ("t_s", "p_rad_s", "q_rad_s", "r_rad_s", "alpha_rad", "beta_rad",
                     "sigma_p_rad_s", "sigma_q_rad_s", "sigma_r_rad_s", "sigma_alpha_rad",
