@@ -368,14 +368,17 @@ def _flight_line(tag, columns, truth, cpu, j3_ok=None):
     if j3_ok is not None:
         at = flight_scores(columns, truth, j3_ok)[0]
         line += f" (@J3 {at[3]:5.2f} {at[4]:5.2f})"
-    return line + f"  err/sigma {' '.join(f'{x:5.2f}' for x in nerr)}  {cpu:5.1f} s"
+    flagged = int(np.sum(np.asarray(columns["status"]) == "no_parallax"))
+    return (line + f"  err/sigma {' '.join(f'{x:5.2f}' for x in nerr)}  no_parallax {flagged:3d}"
+            f"  {cpu:5.1f} s")
 
 
 def flights(args):
     from vgraph.frame_solvers import solve_log
     from vgraph.results import estimates_to_columns
 
-    print("--- simulated flights: RMS p q r deg/s | alpha beta deg; err/sigma p q r alpha beta")
+    print("--- simulated flights: RMS p q r deg/s | alpha beta deg (finite frames); err/sigma "
+          "p q r alpha beta; frames flagged no_parallax; CPU")
     for name in ("paper", "cruise", "low-slow"):
         for noise, (flows, cam, truth) in flight_logs(name).items():
             t0 = time.perf_counter()

@@ -307,6 +307,88 @@ def wind_angle_frame_factor(key_angles, mu, nu, mu_T, nu_T, R_body_paper, sigma,
                               partial(_frame_error, fn, 1, sig, kernel, float(k)))
 
 
+def wind_feature_sigmas(mu, nu, mu_T, nu_T, t_cam, sigma_flow, rate_covariance_cam):
+    """Standard deviation of each whitened flow-line residual, rate uncertainty included.
+
+    The translational flow of stage two is measured flow minus ``A_i omega_hat``, so its noise
+    is ``sigma_flow^2 I + A_i C A_i^T`` (``C``: the covariance of ``omega_hat``); the whitened
+    residual ``e_i = n_i . flow_T`` (``n_i`` the unit normal of the ray from the FOE) has
+    variance ``sigma_flow^2 + h_i C h_i^T``, ``h_i = d e_i / d omega = -n_i^T A_i``.
+
+    Parameters
+    ----------
+    mu, nu, mu_T, nu_T : array, shape (N,)
+        Feature positions and translational flow (1/s), paper image axes.
+    t_cam : array, shape (3,)
+        Translation direction at which the normals are taken, paper camera axes.
+    sigma_flow : float
+        Flow noise per axis, 1/s.
+    rate_covariance_cam : array, shape (3, 3)
+        Covariance of the removed rates, paper camera axes, rad^2/s^2.
+
+    Returns
+    -------
+    array, shape (N,)
+        Per-feature sigma, 1/s.
+    """
+    meas = _feature_arrays(mu, nu, mu_T, nu_T)
+    C = np.asarray(rate_covariance_cam, dtype=float)
+    if C.shape != (3, 3) or not np.all(np.isfinite(C)):
+        raise ValueError("rate_covariance_cam must be a finite array of shape (3, 3)")
+    if not (np.isfinite(sigma_flow) and sigma_flow > 0):
+        raise ValueError(f"sigma_flow must be positive and finite, got {sigma_flow!r}")
+    H = [None, None]
+    foe_residual(*meas, np.zeros(3), np.asarray(t_cam, dtype=float), H=H, whiten=True)
+    h = H[0]  # d e / d omega_cam, shape (N, 3)
+    extra = np.einsum("ni,ij,nj->n", h, 0.5 * (C + C.T), h)
+    return np.sqrt(sigma_flow ** 2 + np.clip(extra, 0.0, None))
+
+
+def wind_angle_rate_sensitivity(mu, nu, mu_T, nu_T, R_body_paper, angles, sigma, kernel=None,
+                                k=1.345):
+    """How a frame's flow-line fit of (alpha, beta) moves with an error in the removed rates.
+
+    An error ``d`` in stage one's body rates shifts every feature's translational flow by
+    ``-A_i R^T d`` at once (common to the frame's features, so it does not average out over
+    them). At the weighted least-squares optimum of the frame's residuals (IRLS weights of the
+    kernel at the current residuals), the angles move by ``G d`` with
+    ``G = -(J_a^T W J_a)^-1 J_a^T W J_w``; ``G C G^T`` is then the angles' covariance due to a
+    rate covariance ``C``.
+
+    Parameters
+    ----------
+    mu, nu, mu_T, nu_T : array, shape (N,)
+        Feature positions and translational flow (1/s), paper image axes.
+    R_body_paper : array, shape (3, 3)
+    angles : array, shape (2,)
+        (alpha, beta), rad, where the residuals are linearised.
+    sigma : float or array, shape (N,)
+        Per-feature residual sigma, 1/s.
+    kernel : {"huber", "cauchy"} or None
+    k : float
+
+    Returns
+    -------
+    array, shape (2, 3)
+        ``d(alpha, beta) / d(omega_body)``, s; NaN if the frame does not determine the angles.
+    """
+    meas = tuple(_feature_arrays(mu, nu, mu_T, nu_T))
+    R = _check_rotation(R_body_paper)
+    angles = np.asarray(angles, dtype=float)
+    e, J_a = _wind_residual(meas, R, True, angles, True)
+    t = R.T @ velocity_direction_from_wind_angles(angles[0], angles[1])
+    H = [None, None]
+    foe_residual(*meas, np.zeros(3), t, H=H, whiten=True)
+    J_w = H[0] @ R.T  # d e / d omega_body
+    sig = np.broadcast_to(np.asarray(sigma, dtype=float), e.shape)
+    w = robust_weights(e / sig, kernel, k) / sig ** 2
+    info = J_a.T @ (w[:, None] * J_a)
+    try:
+        return -np.linalg.solve(info, J_a.T @ (w[:, None] * J_w))
+    except np.linalg.LinAlgError:
+        return np.full((2, 3), np.nan)
+
+
 # --------------------------------------------------------------------------- direction smoothness
 
 def _direction_between_error(this, values, H):

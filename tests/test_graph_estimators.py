@@ -24,7 +24,8 @@ def _truth(t):
     return omega, 0.06 + 0.03 * np.sin(t), 0.02 * np.cos(0.7 * t)
 
 
-def _flows(camera, n_frames=30, n_features=40, sigma_px=0.0, outliers=0.0, seed=0, start=0):
+def _flows(camera, n_frames=30, n_features=40, sigma_px=0.0, outliers=0.0, seed=0, start=0,
+           depth_m=(30.0, 300.0)):
     """Flows (Eqs. 15a-15b) at random pixels and depths; Gaussian pixel noise of std ``sigma_px``
     carried through central differences; ``outliers``: share of flows off by 20 px of one
     position. Returns (flows, omega (F, 3), alpha (F,), beta (F,))."""
@@ -37,7 +38,7 @@ def _flows(camera, n_frames=30, n_features=40, sigma_px=0.0, outliers=0.0, seed=
         px = rng.uniform([0, 0], [camera.width, camera.height], (n_features, 2))
         mu, nu = frames.paper_from_normalised_cv(*camera.normalise(px))
         mu_dot, nu_dot = fm.optical_flow(mu, nu, R.T @ omega, R.T @ V,
-                                         rng.uniform(30.0, 300.0, n_features))
+                                         rng.uniform(*depth_m, n_features))
         e = rng.normal(0.0, sigma_px, (3, 2, n_features)) / f
         mu, nu = mu + e[1, 0], nu + e[1, 1]
         mu_dot = mu_dot + (e[2, 0] - e[0, 0]) / (2 * dt)
@@ -207,6 +208,14 @@ def test_bad_input_is_reported():
         ge.FixedLagEstimator(lag_s=0.01).estimate(flows, cam)
     with pytest.raises(TypeError, match="GraphParameters"):
         ge.SmootherEstimator(params={"rate_psd": 1.0})
+    with pytest.raises(ValueError, match="max_wind_sigma_rad"):
+        ge.GraphParameters(max_wind_sigma_rad=0.0)
+    with pytest.raises(ValueError, match="min_parallax_snr"):
+        ge.GraphParameters(min_parallax_snr=-1.0)
+    with pytest.raises(ValueError, match="valley_search_deg"):
+        ge.GraphParameters(valley_search_deg=60.0)
+    with pytest.raises(ValueError, match="noise_warmup_s"):
+        ge.FixedLagEstimator(noise_warmup_s=np.inf)
 
 
 @pytest.mark.parametrize("mode", list(ESTIMATORS))
@@ -236,3 +245,93 @@ def test_pixel_noise_is_estimated_from_the_data(sigma_px):
         assert 0.4 < px < 0.65
     with pytest.raises(ValueError, match="pixel_noise_px"):
         ge.GraphParameters(pixel_noise_px=0.0)
+
+
+@pytest.mark.parametrize("mode", list(ESTIMATORS))
+def test_frames_without_parallax_are_flagged(mode):
+    """Frames 10-19 see only points 20-40 km away (0.5 px noise): status no_parallax, alpha and
+    beta NaN, rates finite; the frames with parallax keep status ok and finite angles. With
+    ``max_wind_sigma_rad`` tiny every frame is flagged (its sigma exceeds it)."""
+    cam = _camera()
+    flows, omega, *_ = _flows(cam, sigma_px=0.5, seed=6)
+    far, *_ = _flows(cam, sigma_px=0.5, seed=6, depth_m=(2e4, 4e4))
+    flows[10:20] = far[10:20]
+    est = ESTIMATORS[mode](pixel_noise_px=0.5).estimate(flows, cam)
+    status = np.array([e.status for e in est])
+    w, a, b = _arrays(est)
+    assert np.all(status[10:20] == ge.STATUS_NO_PARALLAX)
+    assert np.all(np.isnan(a[10:20]) & np.isnan(b[10:20]))
+    assert np.all(status[:8] == "ok") and np.all(status[22:] == "ok")
+    assert np.all(np.isfinite(a[:8])) and np.all(np.isfinite(w))
+    tiny = ESTIMATORS[mode](pixel_noise_px=0.5, max_wind_sigma_rad=1e-6).estimate(flows, cam)
+    assert all(e.status == ge.STATUS_NO_PARALLAX and np.isnan(e.alpha) for e in tiny)
+
+
+def test_wind_angle_sigmas_include_the_rate_uncertainty():
+    """0.5 px noise: the smoother's alpha, beta sigmas match their errors (RMS of error / sigma
+    0.5-2) and exceed the graph's sigmas without stage one's rate uncertainty."""
+    cam = _camera()
+    flows, omega, alpha, beta = _flows(cam, n_frames=40, sigma_px=0.5, seed=1)
+    est = ge.SmootherEstimator(pixel_noise_px=0.5).estimate(flows, cam)
+    _, a, b = _arrays(est)
+    for x, truth, name in ((a, alpha, "sigma_alpha"), (b, beta, "sigma_beta")):
+        s = np.array([getattr(e, name) for e in est])
+        assert 0.5 < _rms((x - truth) / s) < 2.0, name
+    # the same graph with the rates taken as exact gives smaller sigmas
+    setup = ge._prepare(flows, cam, ge.GraphParameters(pixel_noise_px=0.5))
+    two = ge._StageTwo(setup)
+    k = 20
+    w = est[k].omega
+    t = cam.R_body_paper.T @ frames.velocity_direction_from_wind_angles(est[k].alpha, est[k].beta)
+    two.frame(k, w, t, np.diag(np.square(est[k].sigma_omega)))
+    assert np.all(np.diag(two.rate_term(k, [est[k].alpha, est[k].beta])) > 0)
+
+
+def test_fixed_lag_noise_estimate_is_causal():
+    """Pixel noise not given: estimated from the first ``noise_warmup_s`` of frames once they have
+    arrived (the fallback before), so estimates up to frame k0 do not change when later frames
+    do, even with the warm-up ending before k0; a given ``pixel_noise_px`` is used as is."""
+    cam = _camera()
+    flows, omega, *_ = _flows(cam, n_frames=30, n_features=100, sigma_px=0.5, seed=2)
+    later, *_ = _flows(cam, n_frames=15, n_features=100, sigma_px=2.0, seed=3, start=15)
+    altered = flows[:15] + later
+    fl = ge.FixedLagEstimator(lag_s=0.3, noise_warmup_s=0.2)
+    w, a, _ = _arrays(fl.estimate(flows, cam))
+    w2, a2, _ = _arrays(fl.estimate(altered, cam))
+    np.testing.assert_array_equal(w[:15], w2[:15])
+    np.testing.assert_array_equal(a[:15], a2[:15])
+    # the warm-up changes the estimates after it (a noise estimate differing from the fallback)
+    w3, _, _ = _arrays(ge.FixedLagEstimator(lag_s=0.3, noise_warmup_s=10.0).estimate(flows, cam))
+    np.testing.assert_array_equal(w[:6], w3[:6])
+    assert np.max(np.abs(w[6:] - w3[6:])) > 1e-9
+    # a given pixel noise is authoritative: no warm-up estimate
+    given = [_arrays(ge.FixedLagEstimator(lag_s=0.3, noise_warmup_s=s, pixel_noise_px=0.5)
+                     .estimate(flows, cam))[0] for s in (0.2, 10.0)]
+    np.testing.assert_array_equal(given[0], given[1])
+
+
+def test_valley_search_only_on_weak_parallax(monkeypatch):
+    """The valley search solves a frame alone from the direction pitched by +-step only where the
+    translational flow is weak (points 1-4 km away: each start kept lies between half and twice
+    the step from the frame's direction); never on strong parallax, nor with step 0 or in the
+    fixed-lag smoother by default."""
+    cam = _camera()
+    near, *_ = _flows(cam, n_frames=3, n_features=60, sigma_px=0.5, seed=7)
+    far, *_ = _flows(cam, n_frames=3, n_features=60, sigma_px=0.5, seed=7, depth_m=(1e3, 4e3))
+    calls = []
+    refine = ge._refined_guess
+    monkeypatch.setattr(ge, "_refined_guess", lambda *a: calls.append(1) or refine(*a))
+    for flows, weak in ((near, False), (far, True)):
+        setup = ge._prepare(flows, cam, ge.GraphParameters(pixel_noise_px=0.5))
+        assert setup.valley_search_deg == ge.DEFAULT_VALLEY_SEARCH_DEG
+        frame = setup.frames[1]
+        omega, t = ge._frame_solver_guess(frame, setup.R)
+        calls.clear()
+        found = ge._valley_candidates(frame, setup, omega, t)
+        assert len(calls) == (2 if weak else 0)
+        step = np.deg2rad(setup.valley_search_deg)
+        for _, t_alt in found:
+            assert np.cos(2 * step) - 1e-12 <= np.dot(t_alt, t) <= np.cos(0.5 * step) + 1e-12
+    off = ge._prepare(far, cam, ge.GraphParameters(pixel_noise_px=0.5, valley_search_deg=0.0))
+    assert ge._valley_candidates(off.frames[1], off, omega, t) == []
+    assert ge._prepare(far, cam, ge.GraphParameters(), causal=True).valley_search_deg == 0.0

@@ -200,3 +200,62 @@ def test_bad_input_is_reported():
                                   R_NOSE, 1.0)
     with pytest.raises(ValueError, match="R_body_paper"):
         gf.rates_foe_factor(W(0), T(0), 0.0, 0.0, 0.0, 0.0, np.eye(2), gf.noise_model(1.0))
+
+
+def _translational(meas, omega_body, R):
+    mu, nu, mu_dot, nu_dot = meas
+    rot = fm.rotational_flow_matrix(mu, nu) @ (R.T @ omega_body)
+    return mu, nu, mu_dot - rot[:, 0], nu_dot - rot[:, 1]
+
+
+def test_wind_feature_sigmas_match_monte_carlo():
+    """Per-feature sigma of the flow-line residual with rate uncertainty: the predicted sigma
+    matches the spread of residuals over 4000 draws of flow noise and rate error within 5%."""
+    rng = np.random.default_rng(0)
+    R = _tilted(25.0)
+    meas, omega, t = _features(rng, R, n=15)
+    L = np.diag([0.02, 0.01, 0.015]) @ np.array([[1, 0.3, 0], [0, 1, 0.2], [0, 0, 1]])
+    C_body = L @ L.T
+    sigma_flow = 0.01
+    pred = gf.wind_feature_sigmas(*_translational(meas, omega, R), t, sigma_flow, R.T @ C_body @ R)
+    draws = []
+    for _ in range(4000):
+        d = L @ rng.normal(size=3)
+        mu, nu, mu_T, nu_T = _translational(meas, omega + d, R)
+        mu_T = mu_T + rng.normal(scale=sigma_flow, size=mu.size)
+        nu_T = nu_T + rng.normal(scale=sigma_flow, size=mu.size)
+        draws.append(gf.foe_residual(mu, nu, mu_T, nu_T, np.zeros(3), t, whiten=True))
+    np.testing.assert_allclose(np.std(draws, axis=0), pred, rtol=0.05)
+    assert np.all(pred > sigma_flow)  # the rate error adds to every feature
+    with pytest.raises(ValueError, match="rate_covariance_cam"):
+        gf.wind_feature_sigmas(*meas, t, sigma_flow, np.eye(2))
+
+
+def _fit_angles(features, R, sigma, angles0):
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gf.wind_angle_frame_factor(A(0), *features, R, sigma))
+    v = gtsam.Values()
+    v.insert(A(0), angles0)
+    p = gtsam.LevenbergMarquardtParams()
+    p.setRelativeErrorTol(1e-14)
+    p.setAbsoluteErrorTol(1e-16)
+    return gtsam.LevenbergMarquardtOptimizer(graph, v, p).optimize().atVector(A(0))
+
+
+def test_wind_angle_rate_sensitivity_matches_refit():
+    """d(alpha, beta)/d(omega): refitting the frame's angles after a small rate error moves them
+    by G d (central differences of the refit, 2% of the largest entry)."""
+    rng = np.random.default_rng(1)
+    R = _tilted(10.0)
+    meas, omega, t = _features(rng, R, n=40, noise=0.002)
+    sigma = 0.002
+    angles0 = np.array(frames.wind_angles_from_velocity(R @ t), dtype=float)
+    base = _fit_angles(_translational(meas, omega, R), R, sigma, angles0)
+    G = gf.wind_angle_rate_sensitivity(*_translational(meas, omega, R), R, base, sigma)
+    eps = 1e-5
+    num = np.column_stack([
+        (_fit_angles(_translational(meas, omega + eps * e, R), R, sigma, base)
+         - _fit_angles(_translational(meas, omega - eps * e, R), R, sigma, base)) / (2 * eps)
+        for e in np.eye(3)])
+    assert np.max(np.abs(G)) > 0.1
+    np.testing.assert_allclose(G, num, atol=0.02 * np.max(np.abs(num)))

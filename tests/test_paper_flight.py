@@ -87,8 +87,9 @@ def test_noise_free_smoother_as_accurate_as_per_frame(flight, estimates):
 
 def test_noisy_smoother_beats_per_frame(flight, estimates):
     """0.5 px noise: the smoother's RMS is below the per-frame J3's on p, q, r (every frame) and
-    on alpha, beta over the frames where J3 reports them (status ok). Measured: rates 0.209,
-    0.256, 0.135 vs 0.242, 0.351, 0.182 deg/s; alpha, beta 2.47, 0.81 vs 2.52, 1.82 deg."""
+    on alpha, beta over the frames where J3 reports them (status ok) and the smoother does too.
+    Measured: rates 0.195, 0.197, 0.126 vs 0.242, 0.351, 0.182 deg/s; alpha, beta 0.50, 0.59 vs
+    2.52, 1.83 deg."""
     _, _, truth = flight[0.5]
     j3, sm = estimates[0.5, "j3"], estimates[0.5, "smoother"]
     for name in RATES:
@@ -102,10 +103,31 @@ def test_noisy_smoother_beats_per_frame(flight, estimates):
 
 def test_noisy_rate_sigmas_cover_roll_and_yaw(flight, estimates):
     """0.5 px noise: the smoother's p and r sigmas are about right (RMS of error / sigma 0.5-2;
-    measured 1.46, 1.44), and every sigma is finite and positive."""
+    measured 1.14, 1.29), and every sigma is finite and positive."""
     _, _, truth = flight[0.5]
     sm = estimates[0.5, "smoother"]
     for name, sig in (("p_rad_s", "sigma_p_rad_s"), ("r_rad_s", "sigma_r_rad_s")):
         s = sm[sig]
         assert np.all(np.isfinite(s) & (s > 0))
         assert 0.5 < _rms(_errors(sm, truth, name) / s) < 2.0, name
+
+
+def test_noisy_wind_angle_sigmas_are_honest(flight, estimates):
+    """0.5 px noise: the smoother flags frames whose angles the data cannot support
+    (``no_parallax``, NaN angles; measured 343 of 601, none noise-free), and on the rest its
+    alpha, beta sigmas match the errors (RMS of error / sigma 0.5-2.5, measured 1.25, 1.54; the
+    3-sigma band covers >= 85% of frames, measured 98%, 95%) and its RMS beats J3's on J3's own
+    ok frames (measured 0.69, 1.24 vs 2.52, 1.83 deg)."""
+    _, _, truth = flight[0.5]
+    j3, sm = estimates[0.5, "j3"], estimates[0.5, "smoother"]
+    flagged = sm["status"] == "no_parallax"
+    assert 50 <= flagged.sum() <= 550
+    assert np.all(np.isnan(sm["alpha_rad"][flagged])) and np.all(np.isfinite(sm["p_rad_s"]))
+    assert np.all(estimates[0.0, "smoother"]["status"] == "ok")
+    ok = sm["status"] == "ok"
+    reported = j3["status"] == "ok"
+    for name in ANGLES:
+        z = _errors(sm, truth, name)[ok] / sm["sigma_" + name][ok]
+        assert 0.5 < _rms(z) < 2.5, name
+        assert np.mean(np.abs(z) < 3.0) >= 0.85, name
+        assert _rms_deg(sm, truth, name, ok) < _rms_deg(j3, truth, name, reported), name

@@ -10,8 +10,13 @@ Two stages, as the paper's Method 3, each a chain over the frames:
    it also sets how far the direction may be traded against the rates where parallax is weak).
 2. **Wind-axis angles.** Per frame a ``Vector2`` key ``A(k) = (alpha, beta)`` (rad). The rates of
    stage one are held fixed and their rotational flow removed; the features with the largest
-   translational flow (the paper's parallax step, Eqs. 27-30) give flow-line factors. Angles are
-   chained by ``A(k+1) - A(k) ~ N(0, q_angle * dt)``, ``q_angle`` in rad^2/s.
+   translational flow (the paper's parallax step, Eqs. 27-30), and at least
+   ``min_parallax_snr`` times its sigma, give flow-line factors. Angles are chained by
+   ``A(k+1) - A(k) ~ N(0, q_angle * dt)``, ``q_angle`` in rad^2/s. Each feature's sigma includes
+   stage one's rate uncertainty (``sigma_flow^2 + h_i C_omega h_i^T``, ``C_omega`` the rates'
+   marginal covariance); that error is common to a frame's features, so the reported angle
+   covariance adds ``G C_omega G^T`` (``G``: how the frame's fit moves with the rates) to the
+   graph's marginal.
 
 Per-feature noise is physical: a tracker's pixel noise ``sigma_px`` gives, by central differences,
 flow noise ``sigma_flow = sigma_px / f / (sqrt(2) dt)`` (1/s), the whitened residual's sigma.
@@ -32,8 +37,19 @@ Three estimators share :class:`GraphParameters`:
   known at that frame (causal).
 
 Frames with fewer than ``min_features`` usable features keep their keys: the random walks carry
-rates and angles across them, their status is ``prior_only``. Standard deviations come from the
-marginal covariances (stage two's ignore the uncertainty of stage one's rates).
+rates and angles across them, their status is ``prior_only``. Frames with rates but fewer than
+``min_wind_features`` parallax features, or an alpha or beta sigma above ``max_wind_sigma_rad``
+(the per-frame solver's threshold), get status ``no_parallax``: rates and all sigmas kept, alpha
+and beta NaN, in every mode. Standard deviations come from the marginal covariances (plus the
+rate term above for the angles).
+
+Weak parallax has a second valley (pitch rate traded against alpha): the offline estimators
+also solve such frames alone from the direction pitched by +-``valley_search_deg`` and start
+from the lower robust cost (:func:`_valley_candidates`).
+
+The fixed-lag smoother, if ``pixel_noise_px`` is None, uses :data:`FALLBACK_PIXEL_NOISE_PX`
+until the frames of its first ``noise_warmup_s`` (default :data:`NOISE_WARMUP_S`) have
+arrived, then estimates the noise from those frames only and keeps it: causal.
 """
 import importlib.util
 import sys
@@ -48,10 +64,14 @@ from factors import gtsam_factors as gf
 from factors.foe_residual import expansion, foe_residual, translational_flow_estimate
 from factors.frames import velocity_direction_from_wind_angles, wind_angles_from_velocity
 from vgraph.flow import FrameFlow
+from vgraph.frame_solvers import MAX_WIND_SIGMA_RAD
 from vgraph.results import FrameEstimate
 
 #: Status of frames whose estimate comes from the smoothness priors only.
 STATUS_PRIOR_ONLY = "prior_only"
+#: Status of frames whose alpha or beta sigma exceeds ``GraphParameters.max_wind_sigma_rad``
+#: (rates kept, angles NaN), as the per-frame solver's.
+STATUS_NO_PARALLAX = "no_parallax"
 LAYOUTS = ("frame", "feature")
 #: A frame's initial guess is refined alone when the median robust loss of its features exceeds
 #: this (about 0.23 at the optimum; 2 means half the residuals beyond 2 sigma). A median, so
@@ -63,8 +83,11 @@ NOISE_SAMPLE_FRAMES = 40
 #: central differences' truncation error, and a zero sigma would make the priors irrelevant.
 MIN_PIXEL_NOISE_PX = 0.01
 #: Track noise assumed when it cannot be estimated (no frame solved; the causal fixed-lag
-#: smoother, which may not look at the whole log), px.
+#: smoother before its warm-up ends), px.
 FALLBACK_PIXEL_NOISE_PX = 0.3
+#: The fixed-lag smoother estimates the pixel noise (when not given) from the frames of its
+#: first this many seconds, once they have all arrived, then keeps it: causal.
+NOISE_WARMUP_S = 1.0
 #: Levenberg-Marquardt stops when the cost changes by less than this fraction.
 LM_RELATIVE_ERROR_TOL = 1e-6
 #: ... or by less than this many cost units (half chi^2) per tangent dimension of the unknowns.
@@ -73,6 +96,14 @@ LM_RELATIVE_ERROR_TOL = 1e-6
 #: direction) and made every RMS worse: p, q, r 0.211, 0.247, 0.128 deg/s after 3 iterations,
 #: 0.225, 0.291, 0.160 after 50.
 LM_COST_DECREASE_PER_DIM = 0.1
+#: The valley search (``GraphParameters.valley_search_deg``) runs on frames whose median
+#: translational flow is below this many flow sigmas (weak parallax, where the second valley
+#: lives): the paper flight's frames have 1.1-4.2, the synthetic tests' (depths 30-300 m at
+#: 100 m/s, 0.3 px) 15-25; there, with 5% outlier tracks, far minima of a frame alone were
+#: the outliers' and raised the rate RMS by 8%.
+VALLEY_SEARCH_MAX_SNR = 6.0
+#: ``valley_search_deg`` of the offline estimators when None (the fixed-lag smoother: 0).
+DEFAULT_VALLEY_SEARCH_DEG = 12.0
 #: Extra iSAM2 iterations on the first frame, which starts from the nominal guess.
 FIRST_FRAME_EXTRA_UPDATES = 5
 
@@ -91,11 +122,21 @@ class GraphParameters:
     estimator               noise-free                           +-0.5 px
     ======================  ===================================  ==================================
     per-frame J3            0.072 0.026 0.008 | 0.024 0.047      0.242 0.351 0.182 | 2.52 1.82 [1]_
-    smoother, defaults      0.072 0.026 0.008 | 0.03 0.03        0.209 0.256 0.135 | 7.39 1.99 [2]_
+    smoother, defaults      0.072 0.026 0.008 | 0.03 0.03        0.195 0.197 0.126 | 0.69 1.24 [2]_
+    fixed-lag 1 s           0.072 0.026 0.008 | 0.15 0.07        0.279 0.263 0.153 | 3.49 1.50 [3]_
     ======================  ===================================  ==================================
 
     .. [1] J3 reports alpha, beta on 127 of 601 frames (``no_parallax`` elsewhere).
-    .. [2] Over every frame; on J3's 127 frames 2.47 0.81 deg.
+    .. [2] On its 258 ``ok`` frames (343 ``no_parallax``); on J3's 127 frames 0.50 0.59 deg.
+       RMS of error / sigma p q r alpha beta: 1.14 4.05 1.29 1.25 1.54; the 3-sigma band covers
+       the alpha, beta error on 98%, 95% of those frames (before the rate uncertainty, the
+       parallax gate and the valley search: 1.46 5.3 1.44 26 4.3 over all frames, at 7.39 1.99
+       deg).
+    .. [3] On its 247 ``ok`` frames; pixel noise estimated from its first second.
+
+    The q sigma stays ~4x small: 10-11 s, where the chain enters the second valley before the
+    valley search catches it (error/sigma ~15 there), and 3-5 s (a biased q carried into the
+    clutter); elsewhere q's error/sigma is 0.9-1.9.
 
     Attributes
     ----------
@@ -172,6 +213,29 @@ class GraphParameters:
         iSAM2 updates per frame (the extra ones relinearise and iterate further).
     use_frame_solver : bool
         Initialise each frame from the per-frame J3 solve (``vgraph.frame_solvers``) when present.
+    max_wind_sigma_rad : float
+        Frames whose alpha or beta sigma exceeds this get status ``no_parallax`` (angles NaN).
+        Default ``vgraph.frame_solvers.MAX_WIND_SIGMA_RAD`` (3.5 deg), the per-frame solver's;
+        ``inf``: never for uncertainty.
+    min_parallax_snr : float
+        Stage two keeps a feature only if its translational flow is at least this many of its
+        residual sigmas. Default 4: a flow line whose flow is comparable to its noise has a random
+        direction, and a frame of such features pulls the FOE by tenths of a degree of cost where
+        the truth lies tens of degrees off. Paper, 0.5 px, alpha beta RMS (error / sigma) over
+        the frames kept: 7.37 (26) / 6.60 (11) / 7.14 (9.0) / 5.09 (3.6) deg at 0 / 2 / 3 / 4
+        before the valley search; noise-free no effect (the estimated sigma is tiny).
+    min_wind_features : int
+        Fewer parallax features than this: no flow-line factors, status ``no_parallax``.
+    valley_search_deg : float or None
+        Pitch offset of the valley search's starts (0: off), on frames whose median translational
+        flow is below :data:`VALLEY_SEARCH_MAX_SNR` flow sigmas. Default None: 12 deg offline
+        (:data:`DEFAULT_VALLEY_SEARCH_DEG`), 0 for the fixed-lag smoother (a frame-alone jump
+        there cannot be smoothed afterwards: p RMS 0.28 -> 0.60 deg/s on the noisy paper flight
+        at 20 deg). Paper 0.5 px smoother, p q r deg/s at 0/12/15/20/25/30 deg: 0.190 0.277
+        0.136 / 0.195 0.197 0.126 / 0.200 0.207 0.143 / 0.198 0.216 0.152 / 0.212 0.225 0.145 /
+        0.261 0.432 0.253; alpha, beta 3.30 1.41 / 0.69 1.24 / - / 0.77 1.28 deg (seed 1: 3.00
+        1.25 / 1.19 0.99 / - / 1.42 1.02), for 2.6 / 4.7 / - / 5.3 s CPU. No effect on cruise,
+        low-slow.
     """
 
     pixel_noise_px: float | None = None
@@ -191,12 +255,28 @@ class GraphParameters:
     relinearize_threshold: float = 0.01
     isam2_iterations: int = 1
     use_frame_solver: bool = True
+    max_wind_sigma_rad: float = MAX_WIND_SIGMA_RAD
+    min_parallax_snr: float = 4.0
+    min_wind_features: int = 5
+    valley_search_deg: float | None = None
 
     def __post_init__(self):
         if self.pixel_noise_px is not None and not (np.isfinite(self.pixel_noise_px)
                                                     and self.pixel_noise_px > 0):
             raise ValueError(f"GraphParameters.pixel_noise_px must be positive and finite or "
                              f"None, got {self.pixel_noise_px!r}")
+        if not (np.isfinite(self.min_parallax_snr) and self.min_parallax_snr >= 0):
+            raise ValueError(f"GraphParameters.min_parallax_snr must be non-negative and "
+                             f"finite, got {self.min_parallax_snr!r}")
+        if int(self.min_wind_features) != self.min_wind_features or self.min_wind_features < 2:
+            raise ValueError(f"GraphParameters.min_wind_features must be an integer >= 2, "
+                             f"got {self.min_wind_features!r}")
+        if self.valley_search_deg is not None and not 0 <= self.valley_search_deg < 45:
+            raise ValueError(f"GraphParameters.valley_search_deg must be None or in [0, 45) "
+                             f"deg, got {self.valley_search_deg!r}")
+        if not (self.max_wind_sigma_rad > 0):  # inf allowed: never no_parallax
+            raise ValueError(f"GraphParameters.max_wind_sigma_rad must be positive, "
+                             f"got {self.max_wind_sigma_rad!r}")
         for name in ("rate_psd", "wind_angle_psd", "direction_psd",
                      "robust_threshold",
                      "initial_rate_sigma", "initial_angle_sigma", "relinearize_threshold"):
@@ -259,6 +339,8 @@ class _Setup:
     sigma_flow: float       # 1/s
     dt: np.ndarray          # (K,), interval to the previous flow; dt[0] = nominal
     params: GraphParameters
+    focal: float = float("nan")  # px
+    valley_search_deg: float = 0.0  # params.valley_search_deg resolved for the mode
 
 
 def _validate(flows, camera):
@@ -295,14 +377,18 @@ def _prepare(flows, camera, params, causal=False):
         frames.append(_Frame(k, float(flow.t_s), usable, ok))
     R = camera.R_body_paper
     if params.pixel_noise_px is None and causal:
-        # the whole log is not known yet; and the first frame alone will not do: its flow is a
-        # one-sided difference, twice as noisy (0.72 px measured on the 0.5 px paper log)
+        # the whole log is not known yet: a fallback until the warm-up's frames have arrived
+        # (FixedLagEstimator); the first frame alone would not do: its flow is a one-sided
+        # difference, twice as noisy (0.72 px measured on the 0.5 px paper log)
         sigma_flow = FALLBACK_PIXEL_NOISE_PX / (focal * np.sqrt(2.0) * dt_nominal)
     elif params.pixel_noise_px is None:
         sigma_flow = _estimated_flow_noise(frames, R, focal * np.sqrt(2.0) * dt_nominal, params)
     else:
         sigma_flow = params.pixel_noise_px / (focal * np.sqrt(2.0) * dt_nominal)
-    return _Setup(frames, R, sigma_flow, dt, params)
+    search = params.valley_search_deg
+    if search is None:
+        search = 0.0 if causal else DEFAULT_VALLEY_SEARCH_DEG
+    return _Setup(frames, R, sigma_flow, dt, params, focal, float(search))
 
 
 def _estimated_flow_noise(frames, R, px_per_flow, params):
@@ -418,6 +504,33 @@ def _refined_guess(frame, setup, omega0, t0):
     return omega, t
 
 
+def _valley_candidates(frame, setup, omega, t):
+    """The frame solved alone from ``t`` pitched by +-``valley_search_deg`` (alpha changed).
+
+    Where parallax is weak Eq. 38 has a second valley: pitch rate traded against alpha (paper
+    flight 10-12.5 s, 0.5 px: J3 and the chain sat there with q 0.9 deg/s and alpha ~20 deg
+    off, at a robust cost above the truth's). Kept: solutions between half and twice the
+    step from ``t``; nearer ones are ``t``'s own valley (taking them would swap the chain's
+    start for the frame's noisier robust optimum: the synthetic outlier test's rate RMS rose
+    2.5x), farther ones are the frame's degenerate far-off-image FOEs.
+    """
+    step = np.deg2rad(setup.valley_search_deg)
+    if step == 0 or not frame.ok:
+        return []
+    f = frame.flow
+    mu_T, nu_T, _ = translational_flow_estimate(f.mu, f.nu, f.mu_dot, f.nu_dot, setup.R.T @ omega)
+    if np.median(np.hypot(mu_T, nu_T)) >= VALLEY_SEARCH_MAX_SNR * setup.sigma_flow:
+        return []  # strong parallax: one valley; a frame's far minima are outliers' doing
+    R, out = setup.R, []
+    alpha, beta = _angles_of_direction(t, R)
+    for sign in (1.0, -1.0):
+        start = R.T @ _direction((alpha + sign * step, beta))
+        w, t_alt = _refined_guess(frame, setup, omega, start)
+        if np.cos(2.0 * step) <= np.dot(t_alt, t) <= np.cos(0.5 * step):
+            out.append((w, t_alt))
+    return out
+
+
 def _initial_guess(frame, setup, previous, first=False):
     """(omega_body, t_cam) to start frame ``frame`` from.
 
@@ -440,6 +553,10 @@ def _initial_guess(frame, setup, previous, first=False):
     costs = [float(np.sum(x)) for x in losses]
     best = int(np.argmin(costs))
     omega, t = candidates[best]
+    for w, t_alt in _valley_candidates(frame, setup, omega, t):
+        loss = _frame_losses(frame, setup, w, t_alt)
+        if float(np.sum(loss)) < costs[best]:
+            omega, t, costs[best], losses[best] = w, t_alt, float(np.sum(loss)), loss
     if np.median(losses[best]) > REFINE_MEDIAN_LOSS:
         # no candidate explains most features: solve the frame alone from the best one
         refined = _refined_guess(frame, setup, omega, t)
@@ -501,20 +618,42 @@ def _wind_features(frame, setup, omega_body):
     return (f.mu[order], f.nu[order], mu_T[order], nu_T[order]), t_fit
 
 
-def _wind_factors(frame, setup, features, t_ref):
-    """Stage-two feature factors of one frame (list)."""
+def _wind_sigmas(setup, features, t_ref, rate_cov):
+    """Per-feature sigma of stage two's whitened residuals (float without a rate covariance)."""
+    if rate_cov is not None and np.all(np.isfinite(rate_cov)):
+        R = setup.R
+        return gf.wind_feature_sigmas(*features, t_ref, setup.sigma_flow, R.T @ rate_cov @ R)
+    return setup.sigma_flow
+
+
+def _parallax_features(setup, features, t_ref, rate_cov):
+    """The features whose translational flow exceeds ``min_parallax_snr`` times its sigma."""
+    sigma = _wind_sigmas(setup, features, t_ref, rate_cov)
+    keep = np.hypot(features[2], features[3]) >= setup.params.min_parallax_snr * sigma
+    return tuple(x[keep] for x in features)
+
+
+def _wind_factors(frame, setup, features, t_ref, rate_cov=None):
+    """Stage-two feature factors of one frame (list).
+
+    ``rate_cov`` (3x3, body axes, rad^2/s^2): covariance of stage one's rates; whitened, each
+    feature's sigma then includes what the removed rotational flow's error adds to its residual
+    (:func:`factors.gtsam_factors.wind_feature_sigmas`, normals at ``t_ref``).
+    """
     p, R = setup.params, setup.R
     mu, nu, mu_T, nu_T = features
     if p.whitened:
-        sigma = setup.sigma_flow
+        sigma = _wind_sigmas(setup, features, t_ref, rate_cov)
     else:
         g = np.hypot(mu * t_ref[2] - t_ref[0], nu * t_ref[2] - t_ref[1])
         sigma = setup.sigma_flow * float(np.sqrt(np.mean(g * g)))
     if p.layout == "frame":
         return [gf.wind_angle_frame_factor(A(frame.k), mu, nu, mu_T, nu_T, R, sigma,
                                            p.robust_kernel, p.robust_threshold, p.whitened)]
-    noise = gf.noise_model(sigma, p.robust_kernel, p.robust_threshold)
-    return [gf.wind_angle_factor(A(frame.k), mu[i], nu[i], mu_T[i], nu_T[i], R, noise, p.whitened)
+    sigma = np.broadcast_to(sigma, mu.shape)
+    return [gf.wind_angle_factor(A(frame.k), mu[i], nu[i], mu_T[i], nu_T[i], R,
+                                 gf.noise_model(float(sigma[i]), p.robust_kernel,
+                                                p.robust_threshold), p.whitened)
             for i in range(len(mu))]
 
 
@@ -585,9 +724,13 @@ class _StageTwo:
     def __init__(self, setup):
         self.setup = setup
         self.previous = _angles_of_direction(_nominal_direction(setup.R), setup.R)
+        self.fits = {}  # k -> (features, per-feature sigma, rate covariance): see rate_term
+        self.parallax = set()  # frames with flow-line factors
 
-    def frame(self, k, omega_body, t_cam):
+    def frame(self, k, omega_body, t_cam, rate_cov=None):
         """(graph, values, keys) adding frame ``k`` with stage one's rates and direction.
+
+        ``rate_cov``: the rates' marginal covariance (3x3, body axes), or None to ignore it.
 
         The initial angles come from the parallax step's linear fit if there is one, else from
         stage one's direction ``t_cam`` (None for a prior-only frame: the previous angles).
@@ -608,13 +751,37 @@ class _StageTwo:
             graph.add(_angle_walk(k, setup))
         if frame.ok:
             t_ref = t0 if t0 is not None else setup.R.T @ _direction(a0)
-            for factor in _wind_factors(frame, setup, features, t_ref):
+            features = _parallax_features(setup, features, t_ref, rate_cov)
+        if frame.ok and len(features[0]) >= setup.params.min_wind_features:
+            self.parallax.add(k)
+            for factor in _wind_factors(frame, setup, features, t_ref, rate_cov):
                 graph.add(factor)
+            if rate_cov is not None and np.all(np.isfinite(rate_cov)):
+                self.fits[k] = (features, _wind_sigmas(setup, features, t_ref, rate_cov),
+                                rate_cov)
         self.previous = a0
         return graph, values, [A(k)]
 
     def update_previous(self, angles):
         self.previous = np.asarray(angles, float)
+
+    def rate_term(self, k, angles):
+        """Covariance (2x2, rad^2) the error of stage one's rates adds to frame ``k``'s angles.
+
+        The rates' error is common to all of a frame's features (their per-feature sigmas only
+        count its share of each residual, as if independent): it shifts the frame's flow-line
+        fit by ``G d`` (:func:`factors.gtsam_factors.wind_angle_rate_sensitivity`), hence
+        ``G C_omega G^T``. Stage one's errors are correlated over neighbouring frames (its
+        random walk), so the angle walk does not average them away: the term is added to the
+        graph's marginal as it stands. Zero for frames without features or covariance.
+        """
+        if k not in self.fits:
+            return np.zeros((2, 2))
+        features, sigma, cov = self.fits[k]
+        p = self.setup.params
+        G = gf.wind_angle_rate_sensitivity(*features, self.setup.R, angles, sigma,
+                                           p.robust_kernel, p.robust_threshold)
+        return G @ cov @ G.T
 
 
 def _direction(angles):
@@ -623,21 +790,36 @@ def _direction(angles):
 
 # --------------------------------------------------------------------------- output
 
-def _sigmas(cov_fn, key, n):
+def _covariance(cov_fn, key, n):
+    """Marginal covariance of ``key`` (n x n), NaN if GTSAM cannot give it."""
+    if cov_fn is None:
+        return np.full((n, n), np.nan)
     try:
-        cov = np.asarray(cov_fn(key), dtype=float)
-        return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        return np.asarray(cov_fn(key), dtype=float)
     except RuntimeError:
-        return np.full(n, np.nan)
+        return np.full((n, n), np.nan)
 
 
-def _estimate(frame, omega, sig_omega, angles, sig_angles):
+def _sigma_of(cov):
+    return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+
+
+def _estimate(frame, omega, sig_omega, angles, sig_angles, params, parallax=True):
+    """One FrameEstimate. Status ``prior_only`` without features; ``no_parallax`` (angles NaN,
+    their sigmas kept) where the frame had too few parallax features for stage two
+    (``parallax`` False: its angles would be the walk's alone) or alpha's or beta's sigma
+    exceeds ``params.max_wind_sigma_rad``."""
+    status = "ok" if frame.ok else STATUS_PRIOR_ONLY
+    alpha, beta = float(angles[0]), float(angles[1])
+    if status == "ok" and (not parallax  # NaN sigma: unknown, kept
+                           or np.max(sig_angles) > params.max_wind_sigma_rad):
+        status, alpha, beta = STATUS_NO_PARALLAX, np.nan, np.nan
     return FrameEstimate(t_s=frame.t_s, omega=np.asarray(omega, float).copy(),
-                         alpha=float(angles[0]), beta=float(angles[1]),
+                         alpha=alpha, beta=beta,
                          sigma_omega=np.asarray(sig_omega, float).copy(),
                          sigma_alpha=float(sig_angles[0]), sigma_beta=float(sig_angles[1]),
                          n_features=len(frame.flow) if frame.ok else 0,
-                         status="ok" if frame.ok else STATUS_PRIOR_ONLY)
+                         status=status)
 
 
 def _progress(iterable, progress, desc, total=None):
@@ -651,14 +833,14 @@ def _merge(graph, values, parts):
         values.insert(v)
 
 
-def _lm(graph, values, params):
+def _lm(graph, values, params, per_dim=LM_COST_DECREASE_PER_DIM):
     lm = gtsam.LevenbergMarquardtParams()
     lm.setMaxIterations(int(params.max_iterations))
     # 1e-6 of the cost is far below the noise; tighter tolerances only add damped retries.
     lm.setRelativeErrorTol(LM_RELATIVE_ERROR_TOL)
     # Stop once a step gains less than LM_COST_DECREASE_PER_DIM per unknown: such gains are
     # below what fitting the noise alone gives (chi^2 drops by ~1/2 per freed unknown).
-    lm.setAbsoluteErrorTol(LM_COST_DECREASE_PER_DIM * float(values.dim()))
+    lm.setAbsoluteErrorTol(per_dim * float(values.dim()))
     return gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
 
 
@@ -714,17 +896,21 @@ class SmootherEstimator(_GraphEstimator):
         marg = _marginals(graph, result)
         omegas = [result.atVector(W(k)) for k in range(K)]
         dirs = [result.atUnit3(T(k)).point3() if setup.frames[k].ok else None for k in range(K)]
+        covs = [_covariance(marg.marginalCovariance if marg else None, W(k), 3)
+                for k in range(K)]
         two = _StageTwo(setup)
         graph2, values2 = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        _merge(graph2, values2, (two.frame(k, omegas[k], dirs[k])
+        _merge(graph2, values2, (two.frame(k, omegas[k], dirs[k], covs[k])
                                  for k in _progress(range(K), progress, "wind-angle graph")))
         result2 = _lm(graph2, values2, setup.params)
         marg2 = _marginals(graph2, result2)
         out = []
         for k, frame in enumerate(setup.frames):
-            s_w = _sigmas(marg.marginalCovariance, W(k), 3) if marg else np.full(3, np.nan)
-            s_a = _sigmas(marg2.marginalCovariance, A(k), 2) if marg2 else np.full(2, np.nan)
-            out.append(_estimate(frame, omegas[k], s_w, result2.atVector(A(k)), s_a))
+            angles = result2.atVector(A(k))
+            cov_a = _covariance(marg2.marginalCovariance if marg2 else None, A(k), 2)
+            out.append(_estimate(frame, omegas[k], _sigma_of(covs[k]), angles,
+                                 _sigma_of(cov_a + two.rate_term(k, angles)), setup.params,
+                                 k in two.parallax))
         return out
 
 
@@ -761,17 +947,19 @@ class IncrementalEstimator(_GraphEstimator):
         dirs = [result.atUnit3(T(k)).point3() if setup.frames[k].ok else None for k in range(K)]
         isam2 = gtsam.ISAM2(_isam2_params(p))
         two = _StageTwo(setup)
+        covs = [_covariance(isam.marginalCovariance, W(k), 3) for k in range(K)]
         for k in _progress(range(K), progress, "iSAM2 wind angles"):
-            graph, values, _ = two.frame(k, omegas[k], dirs[k])
+            graph, values, _ = two.frame(k, omegas[k], dirs[k], covs[k])
             isam2.update(graph, values)
             for _ in range(_extra_updates(k, p)):
                 isam2.update()
         result2 = isam2.calculateEstimate()
         out = []
         for k, frame in enumerate(setup.frames):
-            out.append(_estimate(frame, omegas[k], _sigmas(isam.marginalCovariance, W(k), 3),
-                                 result2.atVector(A(k)),
-                                 _sigmas(isam2.marginalCovariance, A(k), 2)))
+            angles = result2.atVector(A(k))
+            cov_a = _covariance(isam2.marginalCovariance, A(k), 2) + two.rate_term(k, angles)
+            out.append(_estimate(frame, omegas[k], _sigma_of(covs[k]), angles, _sigma_of(cov_a),
+                                 p, k in two.parallax))
         return out
 
 
@@ -792,11 +980,23 @@ class FixedLagEstimator(_GraphEstimator):
 
     _causal = True
 
-    def __init__(self, lag_s=1.0, params=None, **overrides):
+    def __init__(self, lag_s=1.0, params=None, noise_warmup_s=NOISE_WARMUP_S, **overrides):
         super().__init__(params, **overrides)
         if not (np.isfinite(lag_s) and lag_s > 0):
             raise ValueError(f"lag_s must be positive and finite, got {lag_s!r}")
+        if not (np.isfinite(noise_warmup_s) and noise_warmup_s >= 0):
+            raise ValueError(f"noise_warmup_s must be non-negative and finite, "
+                             f"got {noise_warmup_s!r}")
         self.lag_s = float(lag_s)
+        self.noise_warmup_s = float(noise_warmup_s)
+
+    def _causal_noise(self, setup, k):
+        """Flow noise (1/s) from frames ``0..k`` only (the ones seen so far): as
+        :func:`_estimated_flow_noise`, with their own median frame interval."""
+        t = np.array([f.t_s for f in setup.frames[:k + 1]])
+        dt = float(np.median(np.diff(t))) if k > 0 else float(setup.dt[0])
+        return _estimated_flow_noise(setup.frames[:k + 1], setup.R,
+                                     setup.focal * np.sqrt(2.0) * dt, setup.params)
 
     def _run(self, setup, progress):
         K, p = len(setup.frames), setup.params
@@ -806,9 +1006,15 @@ class FixedLagEstimator(_GraphEstimator):
         s1 = gtsam.IncrementalFixedLagSmoother(self.lag_s, _isam2_params(p))
         s2 = gtsam.IncrementalFixedLagSmoother(self.lag_s, _isam2_params(p))
         one, two = _StageOne(setup), _StageTwo(setup)
+        # Pixel noise not given: FALLBACK_PIXEL_NOISE_PX until the frames of the first
+        # noise_warmup_s have arrived, then estimated from those frames and frozen.
+        noise_pending = p.pixel_noise_px is None
         out = []
         for k in _progress(range(K), progress, "fixed-lag"):
             frame = setup.frames[k]
+            if noise_pending and frame.t_s - setup.frames[0].t_s >= self.noise_warmup_s:
+                setup.sigma_flow = self._causal_noise(setup, k)
+                noise_pending = False
             # Only link directions still inside the window (older ones are marginalised).
             graph, values, keys = one.frame(k, max_direction_gap_s=0.5 * self.lag_s)
             s1.update(graph, values, {key: frame.t_s for key in keys})
@@ -818,14 +1024,17 @@ class FixedLagEstimator(_GraphEstimator):
             omega = est.atVector(W(k))
             t_k = est.atUnit3(T(k)).point3() if frame.ok else None
             one.update_previous(omega, t_k if t_k is not None else one.previous[1])
-            graph2, values2, keys2 = two.frame(k, omega, t_k)
+            cov_w = _covariance(s1.marginalCovariance, W(k), 3)
+            graph2, values2, keys2 = two.frame(k, omega, t_k, cov_w)
             s2.update(graph2, values2, {key: frame.t_s for key in keys2})
             for _ in range(_extra_updates(k, p)):
                 s2.update()
             angles = s2.calculateEstimate().atVector(A(k))
             two.update_previous(angles)
-            out.append(_estimate(frame, omega, _sigmas(s1.marginalCovariance, W(k), 3), angles,
-                                 _sigmas(s2.marginalCovariance, A(k), 2)))
+            cov_a = _covariance(s2.marginalCovariance, A(k), 2) + two.rate_term(k, angles)
+            two.fits.pop(k, None)  # only the newest frame's is needed
+            out.append(_estimate(frame, omega, _sigma_of(cov_w), angles, _sigma_of(cov_a), p,
+                                 k in two.parallax))
         return out
 
 
