@@ -119,11 +119,12 @@ def write_figures(out_dir, cases, city):
     for case, (rate_fig, wind_fig) in zip(cases, (("fig11", "fig12"), ("fig13", "fig14"))):
         # Per-frame methods as in the paper, plus the smoother with its 3-sigma band.
         shown = {k: v for k, v in case.estimates.items() if k in ("J1", "J2", "J3", "J3 smoother")}
+        band = ("J3 smoother",)
         paths.append(figures.plot_rate_estimates(
-            case.log.truth, shown, out / f"{rate_fig}_rates_{case.name}.png",
+            case.log.truth, shown, out / f"{rate_fig}_rates_{case.name}.png", sigma=band,
             title=f"Body-rate estimates, {case.name}"))
         paths.append(figures.plot_wind_angle_estimates(
-            case.log.truth, shown, out / f"{wind_fig}_wind_angles_{case.name}.png",
+            case.log.truth, shown, out / f"{wind_fig}_wind_angles_{case.name}.png", sigma=band,
             title=f"Angle-of-attack and sideslip estimates, {case.name}"))
     return paths
 

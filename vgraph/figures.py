@@ -68,14 +68,17 @@ def _time_series(truth, columns, path, title, estimates=None, sigma=True, n_sigm
             y = _column(est, col, f"estimates {name!r}") * scale
             style = _method_style(name, i)
             sig_col = f"sigma_{col}"
-            if sigma and sig_col in est:
+            banded = sigma is True or (not isinstance(sigma, bool) and name in sigma)
+            if banded and sig_col in est:
                 s = np.asarray(est[sig_col], dtype=float) * scale * n_sigma
                 if np.any(np.isfinite(s)):
                     ax.fill_between(t, y - s, y + s, color=style["color"], alpha=0.15,
                                     linewidth=0, label=f"{name} ±{n_sigma:g}σ")
             ax.plot(t, y, linewidth=1.2, label=name, **style)
         if truth is not None:
-            ax.plot(t_truth, _column(truth, col, "truth") * scale, label="truth", **_TRUTH_STYLE)
+            y_truth = _column(truth, col, "truth") * scale
+            ax.plot(t_truth, y_truth, label="truth", **_TRUTH_STYLE)
+            _limit_to_truth(ax, y_truth, estimates, col, scale)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time, s")
@@ -85,6 +88,21 @@ def _time_series(truth, columns, path, title, estimates=None, sigma=True, n_sigm
     if title:
         fig.suptitle(title)
     return _save(fig, path)
+
+
+def _limit_to_truth(ax, y_truth, estimates, col, scale, floor=3.0):
+    """Keep the axis on the truth's range (padded by 15% of its span, at least ``floor`` display
+    units) so a method's wild frames do not flatten everyone else's; say which methods leave it."""
+    lo, hi = np.nanmin(y_truth), np.nanmax(y_truth)
+    pad = max(0.15 * (hi - lo), floor)
+    lo, hi = lo - pad, hi + pad
+    outside = [name for name, est in estimates.items()
+               if np.any((np.asarray(est[col], dtype=float) * scale < lo)
+                         | (np.asarray(est[col], dtype=float) * scale > hi))]
+    ax.set_ylim(lo, hi)
+    if outside:
+        ax.text(0.995, 0.02, "beyond the axes: " + ", ".join(outside), transform=ax.transAxes,
+                ha="right", va="bottom", fontsize="x-small", color="0.35")
 
 
 def plot_attitude_and_rates(truth, path, title="Attitude and body rates"):
@@ -146,8 +164,9 @@ def plot_rate_estimates(truth, estimates, path, sigma=True, title="Body-rate est
         Method name (``J1``, ``J2``, ``J3`` get the paper's line styles) to its estimates
         (``t_s`` and the rate columns; optional ``sigma_p_rad_s``... for the band).
     path : str or Path
-    sigma : bool
-        Draw a 3-sigma band where the ``sigma_*`` columns are finite.
+    sigma : bool or collection of str
+        Draw a 3-sigma band where the ``sigma_*`` columns are finite: for every method
+        (True), none (False) or the methods named.
 
     Returns
     -------
