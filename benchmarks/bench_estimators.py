@@ -3,7 +3,7 @@
 Prints medians from one run:
 
 * the Python cost of one ``CustomFactor`` callback (per-feature factor, linearisation);
-* the per-frame J3 solve (``vgraph.frame_solvers.solve_j3_rates``, if present);
+* the whole per-frame J3 solve (``vgraph.frame_solvers.solve_frame``);
 * ``smoother`` total over ``--frames`` frames with ``--features`` features each (one factor per
   frame, the default; one per feature over ``--feature-layout-frames`` frames);
 * ``isam2`` total over the same log;
@@ -205,15 +205,13 @@ def callback_cost(camera, n=200, repeats=20):
             float(np.median(fl)))
 
 
-def j3_time(flows):
-    """Median seconds per per-frame J3 solve, or None if ``vgraph.frame_solvers`` is absent."""
-    if importlib.util.find_spec("vgraph.frame_solvers") is None:
-        return None
-    from vgraph.frame_solvers import solve_j3_rates
+def j3_time(flows, camera):
+    """Median seconds of the whole per-frame J3 solve (rates, FOE, parallax step, sigmas)."""
+    from vgraph.frame_solvers import solve_frame
     times = []
     for flow in flows:
         t0 = time.perf_counter()
-        solve_j3_rates(flow)
+        solve_frame(flow, camera.R_body_paper, "j3")
         times.append(time.perf_counter() - t0)
     return float(np.median(times))
 
@@ -248,9 +246,8 @@ def speed(args):
           f"(do-nothing callback: {floor:.1f} us); one per-frame factor of 200 features: "
           f"linearise {frame_us:.0f} us")
     flows, truth = make_flows(args.frames, args.features, cam, seed=1)
-    t = j3_time(flows[:min(len(flows), 100)])
-    print("per-frame J3 solve: " + ("vgraph.frame_solvers absent" if t is None
-                                    else f"{t * 1e3:.2f} ms median ({args.features} features)"))
+    t = j3_time(flows[:min(len(flows), 100)], cam)
+    print(f"per-frame J3 solve (with sigmas): {t * 1e3:.2f} ms median ({args.features} features)")
     for layout, n in (("frame", args.frames), ("feature", min(args.frames,
                                                               args.feature_layout_frames))):
         t0 = time.perf_counter()

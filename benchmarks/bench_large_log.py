@@ -27,7 +27,8 @@ def gentle_omega(t):
 
 
 def gentle_velocity(t):
-    return np.array([100.0, 3.0, 6.0])
+    # slow enough (300 m over the log) that the scene, 60-600 m deep, stays near all along
+    return np.array([30.0, 1.0, 2.0])
 
 
 def main():
