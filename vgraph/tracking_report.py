@@ -586,15 +586,19 @@ def format_tracking_report(report):
     ex, tr = report.estimator_errors["exact"], report.estimator_errors["tracked"]
     lines += ["", "Estimator RMS error (p, q, r deg/s; alpha, beta deg), exact noise-free "
               "features | tracked features"]
-    head = (f"{'method':13s}" + "".join(f"{q:>8s}" for q in QUANTITIES) + "  ok |"
-            + "".join(f"{q:>8s}" for q in QUANTITIES) + "   ok")
+    lines.append("(frames: how many frames give rates / angles)")
+    head = (f"{'method':13s}" + "".join(f"{q:>8s}" for q in QUANTITIES) + "   frames |"
+            + "".join(f"{q:>8s}" for q in QUANTITIES) + "   frames")
     lines += [head, "-" * len(head)]
+
+    def frames(err):
+        return f"{err['p']['n_used']}/{err['alpha']['n_used']}"
     for label in ex:
         a, b = ex[label], tr[label]
         lines.append(f"{label:13s}" + "".join(f"{np.rad2deg(a[q]['rms']):8.3f}" for q in QUANTITIES)
-                     + f"{a['p']['n_used']:4d} |"
+                     + f"{frames(a):>9s} |"
                      + "".join(f"{np.rad2deg(b[q]['rms']):8.3f}" for q in QUANTITIES)
-                     + f"{b['p']['n_used']:5d}")
+                     + f"{frames(b):>9s}")
     if report.wall_s:
         lines += ["", "Wall time [s]: " + ", ".join(f"{k} {v:.1f}"
                                                      for k, v in report.wall_s.items())]
