@@ -334,17 +334,12 @@ _FLIGHT_COLUMNS = ("p_rad_s", "q_rad_s", "r_rad_s", "alpha_rad", "beta_rad")
 
 def flight_logs(name):
     """{noise_px: (flows, camera, truth)} of scenario ``name``, noise-free and +-0.5 px."""
-    from datasets.scenario import load_scenario
-    from datasets.simulate import log_from_scene, simulate_scene
+    from datasets.simulate import simulate_logs
     from vgraph.flow import log_flows
 
-    sc = load_scenario(name)
-    truth, _, obs = simulate_scene(sc)
-    out = {}
-    for noise in (0.0, 0.5):
-        log = log_from_scene(sc, truth, obs, noise_px=noise, seed=0)
-        out[noise] = (log_flows(log), log.camera, log.truth)
-    return out
+    _, logs = simulate_logs(name, (0.0, 0.5), seed=0)
+    return {noise: (log_flows(log), log.camera, log.truth)
+            for noise, log in zip((0.0, 0.5), logs)}
 
 
 def flight_scores(columns, truth, mask=None):

@@ -79,6 +79,32 @@ def log_from_scene(scenario, truth, obs, noise_px=0.0, noise="uniform", seed=0):
     return FlightLog(path=None, camera=scenario.camera, tracks=tracks, truth=truth)
 
 
+def simulate_logs(scenario, noise_levels_px=(0.0, 0.5), noise="uniform", seed=0,
+                  progress=False):
+    """One flight of a scenario observed at several pixel-noise levels (nothing written).
+
+    Parameters
+    ----------
+    scenario : Scenario, str or path
+    noise_levels_px : sequence of float
+        Noise of each log, px (see :func:`simulate`).
+    noise : {"uniform", "gaussian"}
+    seed : int
+        Seed of the pixel noise, the same for every level.
+    progress : bool
+
+    Returns
+    -------
+    city : datasets.city.City
+    logs : list of datasets.flightlog.FlightLog
+        One log per noise level, in order, sharing the flight's truth.
+    """
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    truth, city, obs = simulate_scene(scenario, progress=progress)
+    return city, [log_from_scene(scenario, truth, obs, n, noise, seed) for n in noise_levels_px]
+
+
 def simulate_scene(scenario, progress=False):
     """Fly the scenario, build its city and observe it (noise-free).
 

@@ -12,8 +12,7 @@ compared with it on exactly those frames.
 import numpy as np
 import pytest
 
-from datasets.scenario import load_scenario
-from datasets.simulate import log_from_scene, simulate_scene
+from datasets.simulate import simulate_logs
 from vgraph.flow import log_flows
 from vgraph.frame_solvers import solve_log
 from vgraph.graph_estimators import SmootherEstimator
@@ -26,13 +25,9 @@ ANGLES = ("alpha_rad", "beta_rad")
 @pytest.fixture(scope="module")
 def flight():
     """{noise_px: (flows, camera, truth)} for noise-free and 0.5 px logs of one simulation."""
-    sc = load_scenario("paper")
-    truth, _, obs = simulate_scene(sc)
-    out = {}
-    for noise in (0.0, 0.5):
-        log = log_from_scene(sc, truth, obs, noise_px=noise, seed=0)
-        out[noise] = (log_flows(log), log.camera, log.truth)
-    return out
+    _, logs = simulate_logs("paper", (0.0, 0.5), seed=0)
+    return {noise: (log_flows(log), log.camera, log.truth)
+            for noise, log in zip((0.0, 0.5), logs)}
 
 
 @pytest.fixture(scope="module")

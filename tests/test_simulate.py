@@ -99,3 +99,13 @@ def test_simulation_prints_nothing(capfd):
     simulate(_short_scenario())
     out, err = capfd.readouterr()
     assert out == "" and err == ""
+
+
+def test_simulate_logs_flies_once_for_every_noise_level():
+    from datasets.simulate import simulate_logs
+    scenario = load_scenario("paper")
+    city, (clean, noisy, clean_again) = simulate_logs(scenario, (0.0, 0.5, 0.0), seed=3)
+    assert clean.truth is noisy.truth and len(city.boxes) > 0
+    np.testing.assert_array_equal(clean.tracks["x_px"], clean_again.tracks["x_px"])
+    dx = noisy.tracks["x_px"] - clean.tracks["x_px"]
+    assert 0.4 < np.max(np.abs(dx)) <= 0.5

@@ -152,17 +152,14 @@ def run_demo(out_dir="demo_out", progress=True, scenario="paper", noise_px=0.5, 
         The noise-free and the noisy case.
     """
     from datasets.flightlog import write_estimates, write_log
-    from datasets.scenario import load_scenario
-    from datasets.simulate import log_from_scene, simulate_scene
+    from datasets.simulate import simulate_logs
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    sc = load_scenario(scenario)
     _say(f"simulating '{scenario}' (noise-free and {noise_px} px uniform noise)", progress)
-    truth, city, obs = simulate_scene(sc)
+    city, logs = simulate_logs(scenario, (0.0, noise_px), noise="uniform", seed=seed)
     cases = []
-    for name, noise in (("noise-free", 0.0), ("noisy", noise_px)):
-        log = log_from_scene(sc, truth, obs, noise_px=noise, noise="uniform", seed=seed)
+    for name, log in zip(("noise-free", "noisy"), logs):
         case_dir = out / name
         write_log(case_dir, log.camera, log.tracks, log.truth)
         case = run_case(name, log, progress=progress)
