@@ -13,7 +13,8 @@ is then
 * the parallax step's flow-line constraint (Eqs. 29-30, division-free), with the rates held fixed.
 
 It stays finite when the FOE leaves the image or goes to infinity (``t3 -> 0``), which is why the
-factor graph keeps ``t`` on the unit sphere. The whitened form divides by ``|(mu t3 - t1, nu t3 - t2)|``
+factor graph keeps ``t`` on the unit sphere. The whitened form divides by
+``|(mu t3 - t1, nu t3 - t2)|``
 (``|t3|`` times the distance from the feature to the FOE): it is then the component of the
 translational flow perpendicular to the ray from the FOE, with the flow's own noise (1/s).
 """
@@ -81,7 +82,8 @@ def foe_residual(mu, nu, mu_dot, nu_dot, omega, t, H=None, whiten=False):
     if H is not None:
         H[0] = (-A[:, 0, :] * g2[:, None] + A[:, 1, :] * g1[:, None]) / s[:, None]
         de_dt = np.column_stack([b, -a, a * nu - b * mu])
-        # d s / d t = (g1 * dg1/dt + g2 * dg2/dt) / s, with dg1/dt = (-1, 0, mu), dg2/dt = (0, -1, nu)
+        # d s / d t = (g1 * dg1/dt + g2 * dg2/dt) / s,
+        # with dg1/dt = (-1, 0, mu) and dg2/dt = (0, -1, nu)
         ds_dt = np.column_stack([-g1, -g2, g1 * mu + g2 * nu]) / s[:, None]
         H[1] = de_dt / s[:, None] - (ew / s)[:, None] * ds_dt
     return ew

@@ -69,3 +69,32 @@ def test_scenarios_lists_the_shipped_ones(capsys):
     assert code == 0
     names = [line.split()[0] for line in out.splitlines()]
     assert {"paper", "cruise", "low-slow"} <= set(names)
+
+
+def test_track_writes_tracks_from_frames(tmp_path, capsys):
+    import cv2
+    from datasets.camera import CameraModel
+
+    rng = np.random.default_rng(0)
+    texture = cv2.GaussianBlur((rng.random((300, 400)) * 255).astype(np.uint8), (0, 0), 2.0)
+    (tmp_path / "frames").mkdir()
+    rows = []
+    for k in range(4):  # the scene slides 2 px right per frame
+        image = texture[20:260, 40 - 2 * k:360 - 2 * k]
+        cv2.imwrite(str(tmp_path / "frames" / f"{k:06d}.png"), image)
+        rows.append((k, k / 30.0, f"frames/{k:06d}.png"))
+    flightlog.write_frames(tmp_path / "frames.csv", {"frame": np.array([r[0] for r in rows]),
+                                                     "t_s": np.array([r[1] for r in rows]),
+                                                     "file": np.array([r[2] for r in rows])})
+    flightlog.write_camera(tmp_path / "camera.yaml", CameraModel.from_fov(320, 240))
+    code, out, err = _run(capsys, "track", tmp_path, "--max-features", "50", "--quiet")
+    assert code == 0, err
+    assert "tracks.csv" in out
+    tracks = flightlog.read_tracks(tmp_path / "tracks.csv")
+    first = tracks["frame"] == 0
+    last = tracks["frame"] == 3
+    common = np.intersect1d(tracks["track_id"][first], tracks["track_id"][last])
+    assert len(common) >= 20
+    x0 = dict(zip(tracks["track_id"][first], tracks["x_px"][first]))
+    x3 = dict(zip(tracks["track_id"][last], tracks["x_px"][last]))
+    assert np.median([x3[i] - x0[i] for i in common]) == pytest.approx(6.0, abs=0.2)

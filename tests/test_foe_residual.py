@@ -1,4 +1,4 @@
-"""Eq. 38 residual: zero at the truth, its relation to J2's e2, and Jacobians vs GTSAM's numerical derivatives."""
+"""Eq. 38 residual: zero at the truth, its relation to J2's e2, Jacobians vs numerical derivatives."""
 import numpy as np
 import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22

@@ -44,7 +44,8 @@ def build_parser():
                    help="the paper's cost: j1, j2 (per frame only) or j3 (default)")
     p.add_argument("--mode", choices=MODES, default="smoother",
                    help="frame: the paper's per-frame solve; smoother (default): offline factor "
-                        "graph over the whole log; isam2: incremental; fixed-lag: causal sliding window")
+                        "graph over the whole log; isam2: incremental; fixed-lag: causal "
+                        "sliding window")
     p.add_argument("--lag", type=_positive_float, default=1.0, metavar="SECONDS",
                    help="window of the fixed-lag smoother, s (default 1.0)")
     p.add_argument("--max-features", type=_positive_int, default=None, metavar="N",
@@ -147,8 +148,13 @@ def _cmd_demo(args):
 def _cmd_track(args):
     from vgraph.tracker import track_log
 
+    import numpy as np
+
     kwargs = {} if args.max_features is None else {"max_features": args.max_features}
-    track_log(args.log, progress=not args.quiet, **kwargs)
+    tracks = track_log(args.log, progress=not args.quiet, **kwargs)
+    n_frames = len(np.unique(tracks["frame"]))
+    print(f"wrote {args.log}/tracks.csv: {len(np.unique(tracks['track_id']))} tracks, "
+          f"{len(tracks['frame']) / max(n_frames, 1):.0f} per frame on average")
 
 
 def _cmd_import_euroc(args):

@@ -148,7 +148,8 @@ class GraphParameters:
         fixed-lag smoother uses :data:`FALLBACK_PIXEL_NOISE_PX`: give it the tracker's noise).
         Measured 0.32 px on the three flights' 0.5 px logs and the 0.01 px floor on noise-free
         ones. A fixed 0.3 px on the noise-free paper log tells the graph its data are 900 times
-        less informative than they are: the priors then lag (the old defaults' noise-free deficit: p, q 0.127, 0.116 deg/s,
+        less informative than they are: the priors then lag (the old defaults' noise-free
+        deficit: p, q 0.127, 0.116 deg/s,
         alpha 4.6 deg), and priors loose enough not to lag there (``direction_psd`` ~ 1) give
         up the smoothing at 0.5 px (p, q, r 0.223 0.292 0.184 deg/s).
     rate_psd : float

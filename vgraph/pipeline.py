@@ -66,5 +66,8 @@ def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_f
 
 
 def estimate_log(log, **kwargs):
-    """Estimate every frame of a :class:`datasets.flightlog.FlightLog` (see :func:`estimate_flows`)."""
+    """Estimate every frame of a :class:`datasets.flightlog.FlightLog`.
+
+    Keyword arguments as :func:`estimate_flows`.
+    """
     return estimate_flows(log_flows(log), log.camera, **kwargs)
