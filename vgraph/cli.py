@@ -1,6 +1,7 @@
 """The ``vgraph`` command line: parses arguments and calls the library, nothing more."""
 import argparse
 import sys
+from collections import Counter
 
 METHODS = ("j1", "j2", "j3")
 MODES = ("frame", "smoother", "isam2", "fixed-lag")
@@ -105,8 +106,9 @@ def _cmd_estimate(args):
                              progress=not args.quiet)
     out = Path(args.out) if args.out else Path(args.log) / "estimates.csv"
     write_estimates(out, estimates_to_columns(estimates))
-    n_ok = sum(e.status == "ok" for e in estimates)
-    print(f"wrote {out}: {len(estimates)} frames, {n_ok} ok")
+    counts = Counter(e.status for e in estimates)
+    detail = ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
+    print(f"wrote {out}: {len(estimates)} frames ({detail})")
 
 
 def _cmd_evaluate(args):
