@@ -656,3 +656,50 @@ def test_gram_normal_plane_equals_generic():
                 np.testing.assert_array_equal(got[1], ref[1])
                 np.testing.assert_array_equal(got[2], ref[2])
     assert fs._gram_normal_plane(S, np.r_[0.0, 0.0, 0.0, np.inf, 0.0], True)[0] == np.inf
+
+
+def test_sign_by_expansion_matches_expansion():
+    """J3's written-out expansion test (rotational-flow matrix at hand) signs t as
+    factors.foe_residual.expansion does, for both signs and random directions and rates."""
+    rng = np.random.default_rng(36)
+    flow, R, truth = _frame(rng, MOUNTS["pitched25"], n=40, noise=NOISE_05PX)
+    A = fm.rotational_flow_matrix(flow.mu, flow.nu)
+    for k in range(20):
+        t = _unit(truth["V_cam"] if k == 0 else rng.normal(size=3))
+        omega = truth["omega_cam"] + 0.02 * rng.normal(size=3)
+        for s in (1.0, -1.0):
+            got = fs._sign_by_expansion(flow.mu, flow.nu, flow.mu_dot, flow.nu_dot, omega,
+                                        s * t, A)
+            ex = expansion(flow.mu, flow.nu, flow.mu_dot, flow.nu_dot, omega, s * t).sum()
+            np.testing.assert_array_equal(got, -s * t if ex < 0 else s * t)
+
+
+@pytest.mark.parametrize("blocked", ["import", "attribute"])
+def test_least_squares_without_numpy_gufuncs(blocked, monkeypatch):
+    """A numpy lacking numpy.linalg._umath_linalg (ImportError) or one of its gufuncs
+    (AttributeError/ImportError) still imports least_squares, which then falls back to
+    np.linalg: the same solve and eigh results (to 1e-13), NaN for a singular system."""
+    import importlib.util
+    import sys
+    import types
+
+    if blocked == "import":
+        monkeypatch.setitem(sys.modules, "numpy.linalg._umath_linalg", None)
+    else:
+        monkeypatch.setitem(sys.modules, "numpy.linalg._umath_linalg",
+                            types.ModuleType("numpy.linalg._umath_linalg"))
+    # a fresh copy of the module, so the one every other test uses is left alone
+    spec = importlib.util.spec_from_file_location("_least_squares_fallback",
+                                                  least_squares.__file__)
+    ls = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ls)
+    assert ls._solve1 is None
+    rng = np.random.default_rng(37)
+    a, b = rng.normal(size=(3, 4, 4)), rng.normal(size=(3, 4, 2))
+    np.testing.assert_allclose(ls.solve_small(a, b), np.linalg.solve(a, b), rtol=1e-13)
+    np.testing.assert_allclose(ls.solve_small(a[0], b[0, :, 0]),
+                               np.linalg.solve(a[0], b[0, :, 0]), rtol=1e-13)
+    m = a[0] + a[0].T
+    np.testing.assert_allclose(ls.eigh_small(m)[0], np.linalg.eigh(m)[0], rtol=1e-13)
+    with np.errstate(invalid="ignore"):
+        assert np.all(np.isnan(ls.solve_small(np.zeros((3, 3)), np.ones(3))))

@@ -31,7 +31,7 @@ How each is solved (the minimisers are those of the paper's costs; only the alge
   ratio, neither the trim speed nor any average depth changes the rates or direction found (the
   depths scale with the trim speed). Alpha, beta then come from the parallax step, as the paper
   does. The whitened cost has narrow extra valleys (where the FOE crosses a feature), so LM
-  starts from J2's solution and also probes the lowest local minima of a 7.5 deg grid.
+  starts from J2's (Gram-form) solution and also probes the lowest local minima of a 7.5 deg grid.
 
 Uncertainty (every method, every frame with rates). The flow noise is taken independent per
 feature and component, its variance estimated from the frame's own residuals (the whitened
@@ -66,7 +66,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from factors.foe_residual import expansion, foe_residual, translational_flow_estimate
+from factors.foe_residual import foe_residual, translational_flow_estimate
 from factors.frames import (is_rotation, velocity_direction_from_wind_angles,
                             wind_angles_from_velocity)
 from factors.flow_model import rotational_flow_matrix
@@ -318,7 +318,8 @@ _PLANE_DT = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
 
 def _gram_normal_plane(S, x, jac):
     """:func:`_gram_normal` for :func:`_plane_direction` (J3), the same arithmetic with the
-    direction's constant Jacobian written in."""
+    direction's constant Jacobian written in; kept for speed (it runs every Gram-form LM
+    iteration of every J3 frame), test_gram_normal_plane_equals_generic pins the two together."""
     p1, p2 = float(x[3]), float(x[4])
     if not (math.isfinite(p1) and math.isfinite(p2)):
         return np.inf, None, None
@@ -408,11 +409,12 @@ def _orient_forward(t, R_body_paper):
     return -t if (R_body_paper @ t)[0] < 0 else t
 
 
-def _sign_by_expansion(mu, nu, mu_dot, nu_dot, omega, t, A=None):
-    """Sign ``t`` so translational flow expands away from the FOE (rejects the mirror)."""
-    if A is None:
-        return -t if np.sum(expansion(mu, nu, mu_dot, nu_dot, omega, t)) < 0 else t
-    # factors.foe_residual.expansion with A at hand
+def _sign_by_expansion(mu, nu, mu_dot, nu_dot, omega, t, A):
+    """Sign ``t`` so translational flow expands away from the FOE (rejects the mirror).
+
+    :func:`factors.foe_residual.expansion` summed, written out with the rotational-flow matrix
+    ``A`` (N, 2, 3) at hand (test_sign_by_expansion_matches_expansion pins the two together).
+    """
     rot = (A.reshape(-1, 3) @ np.asarray(omega, dtype=float)).reshape(-1, 2)
     t1, t2, t3 = t
     ex = (mu_dot - rot[:, 0]) * (mu * t3 - t1) + (nu_dot - rot[:, 1]) * (nu * t3 - t2)
@@ -492,7 +494,7 @@ def _wind_angle_jacobian(d):
     return np.array([[-w / uw2, 0.0, u / uw2], [-(v * u) / s, (1.0 - v * v) / s, -(v * w) / s]])
 
 
-def _add_uncertainty(sol, R, mu, nu, mu_T, nu_T, A=None):
+def _add_uncertainty(sol, R, mu, nu, mu_T, nu_T, A):
     """Fill ``sol``'s covariances: rates always, alpha/beta where ``sol.t_cam`` is set.
 
     The flow noise is taken independent per feature and component with the variance estimated
@@ -502,7 +504,7 @@ def _add_uncertainty(sol, R, mu, nu, mu_T, nu_T, A=None):
     (sandwich) form for the unwhitened Eq. 38 residuals (J2, J3). J1 and J3 take alpha, beta
     from the parallax step: its direction responds to the flow directly and through the rates
     (``T = flow - A omega``, Eqs. 27-28), both included. ``A`` (N, 2, 3): the features'
-    rotational-flow matrix, if already built.
+    rotational-flow matrix.
     """
     resp = sol._response
     if resp is None or resp["G"] is None:
@@ -514,7 +516,6 @@ def _add_uncertainty(sol, R, mu, nu, mu_T, nu_T, A=None):
     sol.sigma_omega = np.sqrt(np.clip((R @ C @ R.T).diagonal(), 0.0, None))
     if not np.isfinite(sol.t_cam).all():
         return
-    A = rotational_flow_matrix(mu, nu) if A is None else A
     try:
         with np.errstate(divide="ignore", invalid="ignore"):
             _add_wind_uncertainty(sol, R, mu, nu, mu_T, nu_T, G, s2, A)
@@ -621,8 +622,8 @@ _J3_T = np.column_stack([_J3_GRID, np.ones(len(_J3_GRID))])
 _J3_TT = (_J3_T[:, :, None] * _J3_T[:, None, :]).reshape(-1, 9)
 
 
-def _solve_j3_step1(mu, nu, mu_dot, nu_dot, A=None, **lm):
-    A = rotational_flow_matrix(mu, nu) if A is None else A
+def _solve_j3_step1(mu, nu, mu_dot, nu_dot, A, **lm):
+    """J3's rates and FOE: grid, Gram-form LM, then LM on the residuals; ``A`` (N, 2, 3)."""
     rows = _foe_rows(mu, nu, mu_dot, nu_dot, A)
     S = rows.T @ rows  # foe_gram
     omega, cost = _reduced_costs(S, _J3_T, _J3_TT)
@@ -705,9 +706,9 @@ def _j2_gram_solution(S, R_body_paper):
     return res.x
 
 
-def _j2(flow, R_body_paper, trim_speed, **options):
+def _j2(flow, A, R_body_paper, trim_speed, **options):
+    """J2 on ``flow``; ``A`` (N, 2, 3) its rotational-flow matrix."""
     mu, nu, md, nd = _arrays(flow)
-    A = rotational_flow_matrix(mu, nu)
     rows = _foe_rows(mu, nu, md, nd, A)
     x0 = _j2_gram_solution(rows.T @ rows, R_body_paper)
     direction = _wind_direction(R_body_paper, trim_speed)
@@ -725,9 +726,9 @@ def _j2(flow, R_body_paper, trim_speed, **options):
 
 # ---------------------------------------------------------------- J1
 
-def _j1_grid(mu, nu, md, nd, T):
-    """Best rates and reduced (whitened) J1 cost for each direction of ``T`` (K, 3)."""
-    A = rotational_flow_matrix(mu, nu)
+def _j1_grid(mu, nu, md, nd, T, A):
+    """Best rates and reduced (whitened) J1 cost for each direction of ``T`` (K, 3); ``A``
+    (N, 2, 3) the rotational-flow matrix."""
     g1 = mu[None, :] * T[:, 2:3] - T[:, 0:1]  # (K, N)
     g2 = nu[None, :] * T[:, 2:3] - T[:, 1:2]
     s2 = g1 * g1 + g2 * g2
@@ -766,17 +767,18 @@ _J1_GRID = np.array(np.meshgrid(np.deg2rad(_J1_GRID_DEG), np.deg2rad(_J1_GRID_DE
                                 indexing="ij")).reshape(2, -1).T
 
 
-def _j1(flow, R_body_paper, trim_speed, **options):
+def _j1(flow, A, R_body_paper, trim_speed, **options):
+    """J1 on ``flow``; ``A`` (N, 2, 3) its rotational-flow matrix."""
     mu, nu, md, nd = _arrays(flow)
     T = _grid_directions("j1", _J1_GRID, R_body_paper)
-    omega, cost = _j1_grid(mu, nu, md, nd, T)
+    omega, cost = _j1_grid(mu, nu, md, nd, T, A)
     direction = _wind_direction(R_body_paper)
-    residual = _residual_function(mu, nu, md, nd, direction, whiten=True)
+    residual = _residual_function(mu, nu, md, nd, direction, whiten=True, A=A)
     lm = _lm_options(options, _J1_MAX_ITER)
     # J2's minimiser is nearly always in J1's basin: solve from it first, then try the grid's
     # local minima, dropping a start still worse than the best after a few iterations
-    res = levenberg_marquardt(residual, _j2_gram_solution(foe_gram(mu, nu, md, nd), R_body_paper),
-                              **lm)
+    x0 = _j2_gram_solution(foe_gram(mu, nu, md, nd, A), R_body_paper)
+    res = levenberg_marquardt(residual, x0, **lm)
     n_iter = res.n_iter
     exact = res.cost <= 1e-24 * float(md @ md + nd @ nd)  # noise-free: nothing lower exists
     for k in _grid_local_minima(cost, (_J1_GRID_DEG.size,) * 2, 0 if exact else _J1_STARTS):
@@ -893,9 +895,9 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
     if method == "j3":
         sol = _j3(flow, A, **options)
     elif method == "j2":
-        sol = _j2(flow, R, float(trim_speed_m_s), **options)
+        sol = _j2(flow, A, R, float(trim_speed_m_s), **options)
     else:
-        sol = _j1(flow, R, float(trim_speed_m_s), **options)
+        sol = _j1(flow, A, R, float(trim_speed_m_s), **options)
     if not np.isfinite(sol.omega_cam).all():
         sol.status = "not_converged"
         return sol
@@ -904,7 +906,6 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
     # translational_flow_estimate with A at hand
     rot = (A.reshape(-1, 3) @ np.asarray(sol.omega_cam, dtype=float)).reshape(-1, 2)
     mu_T, nu_T = md - rot[:, 0], nd - rot[:, 1]
-    placed = True
     if method in ("j1", "j3"):
         t, info = fit_foe(mu, nu, mu_T, nu_T, keep=options.get("keep", 0.25),
                           weight=options.get("weight", "parallax2"), min_parallax=min_parallax)

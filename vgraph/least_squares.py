@@ -54,7 +54,9 @@ def _gradient_small(cost, g, H, gtol):
 
 try:
     # the gufunc behind np.linalg.solve: its Python wrapper's checks cost ~3 us of the ~4 us a
-    # 5 x 5 solve takes, and LM solves two or more per iteration
+    # 5 x 5 solve takes, and LM solves two or more per iteration. numpy-private, hence probed
+    # here; ``_solve1 is None`` then means none of the three is used (plain np.linalg instead;
+    # test_least_squares_without_numpy_gufuncs, test_solve_small_matches_numpy_solve)
     from numpy.linalg._umath_linalg import eigh_lo as _eigh_lo, solve as _solve, solve1 as _solve1
     _solve1(np.eye(2), np.ones(2), signature="dd->d")
     _solve(np.eye(2), np.ones((2, 1)), signature="dd->d")
@@ -111,7 +113,8 @@ def levenberg_marquardt_normal(normal, x0, *, max_iter=100, gtol=1e-10, xtol=1e-
     x0 : array, shape (n,)
         Starting point.
     max_iter : int
-        Limit on accepted-or-rejected iterations.
+        Limit on iterations; each ends with an accepted step (the rejected, more damped trial
+        steps within one are not counted).
     gtol : float
         Stop when ``max_j |g_j| / sqrt(H_jj * cost) <= gtol`` (cosine of residual and column j).
     xtol : float

@@ -290,7 +290,7 @@ def foe_sensitivity(mu, nu, mu_T, nu_T, t, info, sigma_flow=None):
         grad_F = -2.0 * sigma_flow ** 2 * np.array([(s2 * G1).sum(), (s2 * G2).sum()])
         JF = s[:, None] * c[:, :2]
         N = JF.T @ JF
-        bias_F = -0.5 * _solve_or_raise(_noise_free_normal(N, sigma_flow, s2, idx.size), grad_F)
+        bias_F = -0.5 * _solve_or_raise(_noise_free_normal(N, sigma_flow, s2), grad_F)
         dt_dF = (_EYE32 - t[:, None] * t[:2]) / math.sqrt(h @ h) * np.sign(t[2])
         bias = B.T @ dt_dF @ bias_F
     else:
@@ -305,7 +305,7 @@ def foe_sensitivity(mu, nu, mu_T, nu_T, t, info, sigma_flow=None):
     return B, K_mu, K_nu, bias
 
 
-def _noise_free_normal(N, sigma_flow, s2, k):
+def _noise_free_normal(N, sigma_flow, s2):
     """``N`` (2, 2) of the plane-form fit minus what isotropic noise adds to it in expectation
     (``sigma^2 sum s^2 I``: ``c[:2] = (nu_T, -mu_T)``), if that stays positive definite."""
     Nc = N - sigma_flow ** 2 * s2.sum() * _EYE2
