@@ -30,7 +30,8 @@ import numpy as np
 from .foe_residual import foe_residual
 from .frames import velocity_direction_from_wind_angles
 
-#: Robust kernels understood by :func:`robust_weights` and :func:`noise_model`.
+#: Robust kernels understood by :func:`robust_weights`, :func:`robust_loss` and
+#: :func:`noise_model`.
 ROBUST_KERNELS = ("huber", "cauchy")
 
 
@@ -171,7 +172,7 @@ def robust_loss(r, kernel, k):
     raise ValueError(f"unknown robust kernel {kernel!r}; use one of {ROBUST_KERNELS} or None")
 
 
-def _frame_error(residual_fn, n_keys, sigma, kernel, k, this, values, H):
+def _frame_error(residual_fn, sigma, kernel, k, this, values, H):
     """Rows ``sqrt(w_i) r_i`` (Jacobian rows ``sqrt(w_i) dr_i``), as ``noiseModel.Robust``
     linearises, plus one constant row (zero Jacobian) that makes the factor's error the kernels'
     total loss ``sum rho(r_i)``: Levenberg-Marquardt then judges steps by the same cost as with
@@ -183,10 +184,26 @@ def _frame_error(residual_fn, n_keys, sigma, kernel, k, this, values, H):
     s = np.sqrt(w) / sigma
     excess = np.sum(2.0 * robust_loss(r, kernel, k) - w * r * r)
     if want_h:
-        for i in range(n_keys):
-            J = jacobians[i] * s[:, None]
+        for i, J in enumerate(jacobians):  # one per key
+            J = J * s[:, None]
             H[i] = np.asfortranarray(np.vstack([J, np.zeros((1, J.shape[1]))]))
     return np.concatenate([e * s, [np.sqrt(max(excess, 0.0))]])
+
+
+def _frame_factor(keys, residual_fn, arrays, R_body_paper, whiten, sigma, kernel, k):
+    """A per-frame ``CustomFactor`` over ``keys``: checks the features ``arrays``, the sigmas
+    (float or shape (N,)), the kernel and the rotation, then wraps ``residual_fn(meas, R,
+    whiten, values, keys, want_h)`` in :func:`_frame_error`."""
+    meas = tuple(_feature_arrays(*arrays))
+    n = meas[0].size
+    sig = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
+    if not np.all(np.isfinite(sig) & (sig > 0)):
+        raise ValueError("sigma must be positive and finite")
+    robust_weights(np.zeros(1), kernel, k)  # validates the kernel name early
+    R = _check_rotation(R_body_paper)
+    fn = partial(residual_fn, meas, R, bool(whiten))
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(n + 1), list(keys),
+                              partial(_frame_error, fn, sig, kernel, float(k)))
 
 
 def _rates_foe_frame_residual(meas, R_body_paper, whiten, values, keys, want_h):
@@ -221,35 +238,30 @@ def rates_foe_frame_factor(key_rates, key_direction, mu, nu, mu_dot, nu_dot, R_b
         constant row; it linearises exactly as N per-feature factors with
         ``Robust(kernel, Isotropic(sigma_i))`` and its error is theirs, ``sum rho(e_i/sigma_i)``.
     """
-    meas = tuple(_feature_arrays(mu, nu, mu_dot, nu_dot))
-    n = meas[0].size
-    sig = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
-    if not np.all(np.isfinite(sig) & (sig > 0)):
-        raise ValueError("sigma must be positive and finite")
-    robust_weights(np.zeros(1), kernel, k)  # validates the kernel name early
-    R = _check_rotation(R_body_paper)
-    fn = partial(_rates_foe_frame_residual, meas, R, bool(whiten))
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(n + 1), [key_rates, key_direction],
-                              partial(_frame_error, fn, 2, sig, kernel, float(k)))
+    return _frame_factor([key_rates, key_direction], _rates_foe_frame_residual,
+                         (mu, nu, mu_dot, nu_dot), R_body_paper, whiten, sigma, kernel, k)
 
 
 # --------------------------------------------------------------------------- stage two: wind angles
 
 def _wind_residual(meas, R_body_paper, whiten, angles, want_h):
-    """``meas = (mu, nu, mu_T, nu_T)``: translational flow, rates already removed."""
+    """``meas = (mu, nu, mu_T, nu_T)``: translational flow, rates already removed.
+
+    Returns the residuals and, if ``want_h`` (else None), their Jacobians with respect to
+    ``(alpha, beta)``, shape (N, 2), and to the removed rates in paper camera axes, (N, 3)."""
     Hd = [None] if want_h else None
     d_body = velocity_direction_from_wind_angles(angles[0], angles[1], H=Hd)
     t = R_body_paper.T @ d_body
     H = [None, None] if want_h else None
     e = foe_residual(*meas, np.zeros(3), t, H=H, whiten=whiten)
     if not want_h:
-        return e, None
-    return e, H[1] @ (R_body_paper.T @ Hd[0])
+        return e, None, None
+    return e, H[1] @ (R_body_paper.T @ Hd[0]), H[0]
 
 
 def _wind_error(meas, R_body_paper, whiten, this, values, H):
     angles = values.atVector(this.keys()[0])
-    e, J = _wind_residual(meas, R_body_paper, whiten, angles, H is not None)
+    e, J, _ = _wind_residual(meas, R_body_paper, whiten, angles, H is not None)
     if H is not None:
         H[0] = np.asfortranarray(J.reshape(1, 2))
     return e.reshape(1)
@@ -284,7 +296,7 @@ def wind_angle_factor(key_angles, mu, nu, mu_T, nu_T, R_body_paper, noise, white
 
 
 def _wind_frame_residual(meas, R_body_paper, whiten, values, keys, want_h):
-    e, J = _wind_residual(meas, R_body_paper, whiten, values.atVector(keys[0]), want_h)
+    e, J, _ = _wind_residual(meas, R_body_paper, whiten, values.atVector(keys[0]), want_h)
     return e, (J,)
 
 
@@ -295,16 +307,8 @@ def wind_angle_frame_factor(key_angles, mu, nu, mu_T, nu_T, R_body_paper, sigma,
     Parameters as :func:`wind_angle_factor`, with arrays of shape (N,) and ``sigma`` (float or
     shape (N,)), ``kernel`` and ``k`` as :func:`rates_foe_frame_factor`.
     """
-    meas = tuple(_feature_arrays(mu, nu, mu_T, nu_T))
-    n = meas[0].size
-    sig = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
-    if not np.all(np.isfinite(sig) & (sig > 0)):
-        raise ValueError("sigma must be positive and finite")
-    robust_weights(np.zeros(1), kernel, k)
-    R = _check_rotation(R_body_paper)
-    fn = partial(_wind_frame_residual, meas, R, bool(whiten))
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(n + 1), [key_angles],
-                              partial(_frame_error, fn, 1, sig, kernel, float(k)))
+    return _frame_factor([key_angles], _wind_frame_residual, (mu, nu, mu_T, nu_T),
+                         R_body_paper, whiten, sigma, kernel, k)
 
 
 def wind_feature_sigmas(mu, nu, mu_T, nu_T, t_cam, sigma_flow, rate_covariance_cam):
@@ -375,11 +379,8 @@ def wind_angle_rate_sensitivity(mu, nu, mu_T, nu_T, R_body_paper, angles, sigma,
     meas = tuple(_feature_arrays(mu, nu, mu_T, nu_T))
     R = _check_rotation(R_body_paper)
     angles = np.asarray(angles, dtype=float)
-    e, J_a = _wind_residual(meas, R, True, angles, True)
-    t = R.T @ velocity_direction_from_wind_angles(angles[0], angles[1])
-    H = [None, None]
-    foe_residual(*meas, np.zeros(3), t, H=H, whiten=True)
-    J_w = H[0] @ R.T  # d e / d omega_body
+    e, J_a, J_w_cam = _wind_residual(meas, R, True, angles, True)
+    J_w = J_w_cam @ R.T  # d e / d omega_body
     sig = np.broadcast_to(np.asarray(sigma, dtype=float), e.shape)
     w = robust_weights(e / sig, kernel, k) / sig ** 2
     info = J_a.T @ (w[:, None] * J_a)

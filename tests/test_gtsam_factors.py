@@ -109,7 +109,6 @@ def test_wind_angle_factor_jacobian(whiten):
 
 
 def test_direction_between_factor_jacobians():
-    rng = np.random.default_rng(3)
     p = gtsam.Unit3(np.array([0.1, -0.2, 1.0]))
     q = p.retract(np.array([0.03, -0.02]))
     f = gf.direction_between_factor(T(0), T(1), 1.0)

@@ -5,18 +5,19 @@ Two stages, as the paper's Method 3, each a chain over the frames:
 1. **Rates.** Per frame ``k`` a ``Vector3`` key ``W(k)`` (body rates p, q, r, rad/s) and a
    ``Unit3`` key ``T(k)`` (translation direction, the paper's camera axes). Every selected feature
    gives an Eq. 38 factor over both (:mod:`factors.gtsam_factors`). Rates are chained by a random
-   walk ``W(k+1) - W(k) ~ N(0, q_rate * dt)`` with ``q_rate`` the angular-acceleration spectral
-   density, rad^2/s^3; directions by ``T(k) -> T(k+1) ~ N(0, q_dir * dt)`` (its own density:
-   it also sets how far the direction may be traded against the rates where parallax is weak).
+   walk ``W(k+1) - W(k) ~ N(0, rate_psd * dt)`` with ``rate_psd`` the angular-acceleration
+   spectral density, rad^2/s^3; directions by ``T(k) -> T(k+1) ~ N(0, direction_psd * dt)`` (its
+   own density: it also sets how far the direction may be traded against the rates where
+   parallax is weak).
 2. **Wind-axis angles.** Per frame a ``Vector2`` key ``A(k) = (alpha, beta)`` (rad). The rates of
    stage one are held fixed and their rotational flow removed; the features with the largest
    translational flow (the paper's parallax step, Eqs. 27-30), and at least
    ``min_parallax_snr`` times its sigma, give flow-line factors. Angles are chained by
-   ``A(k+1) - A(k) ~ N(0, q_angle * dt)``, ``q_angle`` in rad^2/s. Each feature's sigma includes
-   stage one's rate uncertainty (``sigma_flow^2 + h_i C_omega h_i^T``, ``C_omega`` the rates'
-   marginal covariance); that error is common to a frame's features, so the reported angle
-   covariance adds ``G C_omega G^T`` (``G``: how the frame's fit moves with the rates) to the
-   graph's marginal.
+   ``A(k+1) - A(k) ~ N(0, wind_angle_psd * dt)``, ``wind_angle_psd`` in rad^2/s. Each feature's
+   sigma includes stage one's rate uncertainty (``sigma_flow^2 + h_i C_omega h_i^T``,
+   ``C_omega`` the rates' marginal covariance); that error is common to a frame's features, so
+   the reported angle covariance adds ``G C_omega G^T`` (``G``: how the frame's fit moves with
+   the rates) to the graph's marginal.
 
 Per-feature noise is physical: a tracker's pixel noise ``sigma_px`` gives, by central differences,
 flow noise ``sigma_flow = sigma_px / f / (sqrt(2) dt)`` (1/s), the whitened residual's sigma.
@@ -53,7 +54,7 @@ arrived, then estimates the noise from those frames only and keeps it: causal.
 """
 import importlib.util
 import sys
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import gtsam
 import numpy as np
@@ -145,7 +146,9 @@ class GraphParameters:
         case, uniform +-0.5 px, has 0.29 px. Default None: estimated from the data (robust
         spread of the whitened residuals of 40 frames solved alone, see
         :data:`NOISE_SAMPLE_FRAMES`, floored at :data:`MIN_PIXEL_NOISE_PX`; the causal
-        fixed-lag smoother uses :data:`FALLBACK_PIXEL_NOISE_PX`: give it the tracker's noise).
+        fixed-lag smoother uses :data:`FALLBACK_PIXEL_NOISE_PX` until its first
+        ``noise_warmup_s`` of frames have arrived, then estimates it from those alone: better
+        give it the tracker's noise).
         Measured 0.32 px on the three flights' 0.5 px logs and the 0.01 px floor on noise-free
         ones. A fixed 0.3 px on the noise-free paper log tells the graph its data are 900 times
         less informative than they are: the priors then lag (the old defaults' noise-free
@@ -203,17 +206,19 @@ class GraphParameters:
         One numpy-vectorised factor per frame, or one ``CustomFactor`` per feature (slower; the
         same linearisation).
     initial_rate_sigma : float
-        Weak prior on the first frame's rates, rad/s.
+        Weak prior on the first frame's rates (and on a frame solved alone), rad/s.
     initial_angle_sigma : float
         Weak prior on the first frame's wind-axis angles, rad.
     max_iterations : int
-        Levenberg-Marquardt iterations of the smoother.
+        Levenberg-Marquardt iterations of the smoother (and of a frame solved alone).
     relinearize_threshold : float
         iSAM2's relinearisation threshold (tangent-space units of every key).
     isam2_iterations : int
         iSAM2 updates per frame (the extra ones relinearise and iterate further).
     use_frame_solver : bool
-        Initialise each frame from the per-frame J3 solve (``vgraph.frame_solvers``) when present.
+        Offer the per-frame J3 solve (``vgraph.frame_solvers``, when present) as a candidate
+        initial value of each frame (the candidate of least robust cost wins). The noise
+        estimate uses J3 either way.
     max_wind_sigma_rad : float
         Frames whose alpha or beta sigma exceeds this get status ``no_parallax`` (angles NaN).
         Default ``vgraph.frame_solvers.MAX_WIND_SIGMA_RAD`` (3.5 deg), the per-frame solver's;
@@ -323,6 +328,10 @@ def _select_features(flow, max_features):
 
 # --------------------------------------------------------------------------- preparation
 
+#: ``_Frame.j3_guess`` before the frame's J3 solve has run (None is a result: no solution).
+_NOT_SOLVED = object()
+
+
 @dataclass
 class _Frame:
     """One flow, cleaned and thinned: the features the graph uses."""
@@ -331,6 +340,9 @@ class _Frame:
     t_s: float
     flow: FrameFlow
     ok: bool
+    #: :func:`_frame_solver_guess`'s result, kept: the noise estimate and the initial guess
+    #: both need it.
+    j3_guess: object = field(default=_NOT_SOLVED, repr=False, compare=False)
 
 
 @dataclass
@@ -459,7 +471,14 @@ def _nominal_direction(R):
 
 
 def _frame_solver_guess(frame, R):
-    """(omega_body, t_cam) from the per-frame J3 solve, or None."""
+    """(omega_body, t_cam) from the per-frame J3 solve, or None; solved once per frame (``R``,
+    the setup's ``R_body_paper``, is the same on every call)."""
+    if frame.j3_guess is _NOT_SOLVED:
+        frame.j3_guess = _solve_frame(frame, R)
+    return frame.j3_guess
+
+
+def _solve_frame(frame, R):
     solve = _optional("vgraph.frame_solvers", "solve_j3_rates")
     if solve is None or not frame.ok:
         return None
@@ -541,13 +560,13 @@ def _initial_guess(frame, setup, previous, first=False):
     estimate. The candidate of least robust cost wins: J3's FOE-plane solve can fail where the
     FOE is at infinity (a side-looking camera), the sphere does not.
     """
+    if not frame.ok:
+        return previous  # no features to judge candidates by (nor a J3 solve)
     candidates = [previous]
     if setup.params.use_frame_solver:
         guess = _frame_solver_guess(frame, setup.R)
         if guess is not None:
             candidates.append(guess)
-    if not frame.ok:
-        return candidates[-1]
     if first:
         candidates.append(_refined_guess(frame, setup, *previous))
     losses = [_frame_losses(frame, setup, w, t) for w, t in candidates]
@@ -572,15 +591,18 @@ def _initial_guess(frame, setup, previous, first=False):
 
 # --------------------------------------------------------------------------- factors
 
+def _raw_sigma(mu, nu, t_ref, sigma_flow):
+    """One sigma for a frame's raw Eq. 38 residuals (either stage): their noise is
+    ``sigma_flow * |t3| * distance to the FOE``, here its RMS over the features at ``t_ref``."""
+    g = np.hypot(mu * t_ref[2] - t_ref[0], nu * t_ref[2] - t_ref[1])
+    return sigma_flow * float(np.sqrt(np.mean(g * g)))
+
+
 def _rates_factors(frame, setup, t_ref):
     """Stage-one feature factors of one frame (list)."""
     p, f, R = setup.params, frame.flow, setup.R
-    if p.whitened:
-        sigma = setup.sigma_flow
-    else:
-        # Raw Eq. 38: noise ~ sigma_flow * |t3| * distance to the FOE; one sigma per frame.
-        g = np.hypot(f.mu * t_ref[2] - t_ref[0], f.nu * t_ref[2] - t_ref[1])
-        sigma = setup.sigma_flow * float(np.sqrt(np.mean(g * g)))
+    sigma = (setup.sigma_flow if p.whitened
+             else _raw_sigma(f.mu, f.nu, t_ref, setup.sigma_flow))
     if p.layout == "frame":
         return [gf.rates_foe_frame_factor(W(frame.k), T(frame.k), f.mu, f.nu, f.mu_dot, f.nu_dot,
                                           R, sigma, p.robust_kernel, p.robust_threshold,
@@ -628,26 +650,24 @@ def _wind_sigmas(setup, features, t_ref, rate_cov):
 
 
 def _parallax_features(setup, features, t_ref, rate_cov):
-    """The features whose translational flow exceeds ``min_parallax_snr`` times its sigma."""
+    """The features whose translational flow exceeds ``min_parallax_snr`` times its sigma, and
+    their sigmas (:func:`_wind_sigmas`; a float without a rate covariance)."""
     sigma = _wind_sigmas(setup, features, t_ref, rate_cov)
     keep = np.hypot(features[2], features[3]) >= setup.params.min_parallax_snr * sigma
-    return tuple(x[keep] for x in features)
+    return tuple(x[keep] for x in features), (sigma[keep] if np.ndim(sigma) else sigma)
 
 
-def _wind_factors(frame, setup, features, t_ref, rate_cov=None):
+def _wind_factors(frame, setup, features, t_ref, whitened_sigma):
     """Stage-two feature factors of one frame (list).
 
-    ``rate_cov`` (3x3, body axes, rad^2/s^2): covariance of stage one's rates; whitened, each
-    feature's sigma then includes what the removed rotational flow's error adds to its residual
-    (:func:`factors.gtsam_factors.wind_feature_sigmas`, normals at ``t_ref``).
+    ``whitened_sigma``: the whitened residuals' sigma (:func:`_wind_sigmas`: with stage one's
+    rate covariance, each feature's includes what the removed rotational flow's error adds to
+    its residual); the raw residual uses one sigma per frame at ``t_ref`` instead.
     """
     p, R = setup.params, setup.R
     mu, nu, mu_T, nu_T = features
-    if p.whitened:
-        sigma = _wind_sigmas(setup, features, t_ref, rate_cov)
-    else:
-        g = np.hypot(mu * t_ref[2] - t_ref[0], nu * t_ref[2] - t_ref[1])
-        sigma = setup.sigma_flow * float(np.sqrt(np.mean(g * g)))
+    sigma = (whitened_sigma if p.whitened
+             else _raw_sigma(mu, nu, t_ref, setup.sigma_flow))
     if p.layout == "frame":
         return [gf.wind_angle_frame_factor(A(frame.k), mu, nu, mu_T, nu_T, R, sigma,
                                            p.robust_kernel, p.robust_threshold, p.whitened)]
@@ -752,14 +772,13 @@ class _StageTwo:
             graph.add(_angle_walk(k, setup))
         if frame.ok:
             t_ref = t0 if t0 is not None else setup.R.T @ _direction(a0)
-            features = _parallax_features(setup, features, t_ref, rate_cov)
+            features, sigma = _parallax_features(setup, features, t_ref, rate_cov)
         if frame.ok and len(features[0]) >= setup.params.min_wind_features:
             self.parallax.add(k)
-            for factor in _wind_factors(frame, setup, features, t_ref, rate_cov):
+            for factor in _wind_factors(frame, setup, features, t_ref, sigma):
                 graph.add(factor)
             if rate_cov is not None and np.all(np.isfinite(rate_cov)):
-                self.fits[k] = (features, _wind_sigmas(setup, features, t_ref, rate_cov),
-                                rate_cov)
+                self.fits[k] = (features, sigma, rate_cov)
         self.previous = a0
         return graph, values, [A(k)]
 
@@ -783,6 +802,13 @@ class _StageTwo:
         G = gf.wind_angle_rate_sensitivity(*features, self.setup.R, angles, sigma,
                                            p.robust_kernel, p.robust_threshold)
         return G @ cov @ G.T
+
+    def estimate(self, k, omega, cov_omega, angles, cov_angles):
+        """Frame ``k``'s FrameEstimate from stage one's rates and their covariance (body axes)
+        and the angles with the graph's marginal covariance (:meth:`rate_term` added here)."""
+        return _estimate(self.setup.frames[k], omega, _sigma_of(cov_omega), angles,
+                         _sigma_of(cov_angles + self.rate_term(k, angles)), self.setup.params,
+                         k in self.parallax)
 
 
 def _direction(angles):
@@ -834,14 +860,14 @@ def _merge(graph, values, parts):
         values.insert(v)
 
 
-def _lm(graph, values, params, per_dim=LM_COST_DECREASE_PER_DIM):
+def _lm(graph, values, params):
     lm = gtsam.LevenbergMarquardtParams()
     lm.setMaxIterations(int(params.max_iterations))
     # 1e-6 of the cost is far below the noise; tighter tolerances only add damped retries.
     lm.setRelativeErrorTol(LM_RELATIVE_ERROR_TOL)
     # Stop once a step gains less than LM_COST_DECREASE_PER_DIM per unknown: such gains are
     # below what fitting the noise alone gives (chi^2 drops by ~1/2 per freed unknown).
-    lm.setAbsoluteErrorTol(per_dim * float(values.dim()))
+    lm.setAbsoluteErrorTol(LM_COST_DECREASE_PER_DIM * float(values.dim()))
     return gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
 
 
@@ -879,7 +905,8 @@ class _GraphEstimator:
         Returns
         -------
         list of FrameEstimate
-            One per flow, in order; body axes. Status ``ok`` or ``prior_only``.
+            One per flow, in order; body axes. Status ``ok``, ``prior_only`` or
+            ``no_parallax``.
         """
         setup = _prepare(flows, camera, self.params, causal=self._causal)
         return self._run(setup, progress)
@@ -905,14 +932,9 @@ class SmootherEstimator(_GraphEstimator):
                                  for k in _progress(range(K), progress, "wind-angle graph")))
         result2 = _lm(graph2, values2, setup.params)
         marg2 = _marginals(graph2, result2)
-        out = []
-        for k, frame in enumerate(setup.frames):
-            angles = result2.atVector(A(k))
-            cov_a = _covariance(marg2.marginalCovariance if marg2 else None, A(k), 2)
-            out.append(_estimate(frame, omegas[k], _sigma_of(covs[k]), angles,
-                                 _sigma_of(cov_a + two.rate_term(k, angles)), setup.params,
-                                 k in two.parallax))
-        return out
+        return [two.estimate(k, omegas[k], covs[k], result2.atVector(A(k)),
+                             _covariance(marg2.marginalCovariance if marg2 else None, A(k), 2))
+                for k in range(K)]
 
 
 def _isam2_params(params):
@@ -936,7 +958,7 @@ class IncrementalEstimator(_GraphEstimator):
         isam = gtsam.ISAM2(_isam2_params(p))
         one = _StageOne(setup)
         for k in _progress(range(K), progress, "iSAM2 rates"):
-            graph, values, keys = one.frame(k)
+            graph, values, _ = one.frame(k)
             isam.update(graph, values)
             for _ in range(_extra_updates(k, p)):
                 isam.update()
@@ -955,13 +977,9 @@ class IncrementalEstimator(_GraphEstimator):
             for _ in range(_extra_updates(k, p)):
                 isam2.update()
         result2 = isam2.calculateEstimate()
-        out = []
-        for k, frame in enumerate(setup.frames):
-            angles = result2.atVector(A(k))
-            cov_a = _covariance(isam2.marginalCovariance, A(k), 2) + two.rate_term(k, angles)
-            out.append(_estimate(frame, omegas[k], _sigma_of(covs[k]), angles, _sigma_of(cov_a),
-                                 p, k in two.parallax))
-        return out
+        return [two.estimate(k, omegas[k], covs[k], result2.atVector(A(k)),
+                             _covariance(isam2.marginalCovariance, A(k), 2))
+                for k in range(K)]
 
 
 class FixedLagEstimator(_GraphEstimator):
@@ -975,6 +993,9 @@ class FixedLagEstimator(_GraphEstimator):
     lag_s : float
         Window length, s; variables older than this are marginalised out.
     params : GraphParameters, optional
+    noise_warmup_s : float
+        With ``pixel_noise_px`` None: the pixel noise is estimated from the frames of the first
+        this many seconds once they have arrived (:data:`FALLBACK_PIXEL_NOISE_PX` before).
     **overrides
         Fields of :class:`GraphParameters` to change.
     """
@@ -1032,10 +1053,9 @@ class FixedLagEstimator(_GraphEstimator):
                 s2.update()
             angles = s2.calculateEstimate().atVector(A(k))
             two.update_previous(angles)
-            cov_a = _covariance(s2.marginalCovariance, A(k), 2) + two.rate_term(k, angles)
+            out.append(two.estimate(k, omega, cov_w, angles,
+                                    _covariance(s2.marginalCovariance, A(k), 2)))
             two.fits.pop(k, None)  # only the newest frame's is needed
-            out.append(_estimate(frame, omega, _sigma_of(cov_w), angles, _sigma_of(cov_a), p,
-                                 k in two.parallax))
         return out
 
 
