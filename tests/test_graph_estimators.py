@@ -8,6 +8,7 @@ from factors import flow_model as fm
 from factors import frames
 from vgraph import graph_estimators as ge
 from vgraph.flow import FrameFlow
+from vgraph.frame_solvers import solve_j3_rates
 
 FPS = 30.0
 
@@ -106,16 +107,14 @@ def test_smoother_beats_per_frame_j3_and_sigmas_are_consistent():
     params = ge.GraphParameters(pixel_noise_px=0.5)
     est = ge.SmootherEstimator(params).estimate(flows, cam)
     w, a, b = _arrays(est)
-    # per-frame references: each frame alone (no smoothness prior), and the paper's J3 if present
+    # per-frame references: each frame alone (no smoothness prior), and the paper's J3
     alone = ge.SmootherEstimator(params, rate_psd=1e8, wind_angle_psd=1e8,
                                  direction_psd=1e8).estimate(flows, cam)
     w1, a1, b1 = _arrays(alone)
     assert _rms(w - omega) * 1.5 < _rms(w1 - omega)
     assert _rms(a - alpha) * 1.5 < _rms(a1 - alpha)
-    solve = ge._optional("vgraph.frame_solvers", "solve_j3_rates")
-    if solve is not None:
-        wj = np.array([cam.R_body_paper @ solve(f)[0] for f in flows])
-        assert _rms(w - omega) * 1.5 < _rms(wj - omega)
+    wj = np.array([cam.R_body_paper @ solve_j3_rates(f)[0] for f in flows])
+    assert _rms(w - omega) * 1.5 < _rms(wj - omega)
     z = (w - omega) / np.array([e.sigma_omega for e in est])
     assert 0.5 < _rms(z) < 2.0
 

@@ -52,7 +52,6 @@ The fixed-lag smoother, if ``pixel_noise_px`` is None, uses :data:`FALLBACK_PIXE
 until the frames of its first ``noise_warmup_s`` (default :data:`NOISE_WARMUP_S`) have
 arrived, then estimates the noise from those frames only and keeps it: causal.
 """
-import importlib.util
 import sys
 from dataclasses import dataclass, field, replace
 
@@ -64,8 +63,10 @@ from tqdm import tqdm
 from factors import gtsam_factors as gf
 from factors.foe_residual import expansion, foe_residual, translational_flow_estimate
 from factors.frames import velocity_direction_from_wind_angles, wind_angles_from_velocity
+from vgraph.feature_selection import select_features
 from vgraph.flow import FrameFlow
-from vgraph.frame_solvers import MAX_WIND_SIGMA_RAD
+from vgraph.frame_solvers import MAX_WIND_SIGMA_RAD, solve_j3_rates
+from vgraph.parallax import fit_foe
 from vgraph.results import FrameEstimate
 
 #: Status of frames whose estimate comes from the smoothness priors only.
@@ -216,7 +217,7 @@ class GraphParameters:
     isam2_iterations : int
         iSAM2 updates per frame (the extra ones relinearise and iterate further).
     use_frame_solver : bool
-        Offer the per-frame J3 solve (``vgraph.frame_solvers``, when present) as a candidate
+        Offer the per-frame J3 solve (``vgraph.frame_solvers``) as a candidate
         initial value of each frame (the candidate of least robust cost wins). The noise
         estimate uses J3 either way.
     max_wind_sigma_rad : float
@@ -308,24 +309,6 @@ class GraphParameters:
 
 # --------------------------------------------------------------------------- optional helpers
 
-def _optional(module, name):
-    """``module.name`` if the module is in the tree and defines it, else None."""
-    if importlib.util.find_spec(module) is None:
-        return None
-    return getattr(importlib.import_module(module), name, None)
-
-
-def _select_features(flow, max_features):
-    """Indices of at most ``max_features`` features, via ``vgraph.feature_selection`` if present."""
-    if len(flow) <= max_features:
-        return np.arange(len(flow))
-    select = _optional("vgraph.feature_selection", "select_features")
-    if select is not None:
-        return np.asarray(select(flow, max_features))
-    # Stand-in until feature_selection exists: evenly spaced in track order (deterministic).
-    return np.unique(np.linspace(0, len(flow) - 1, max_features).round().astype(int))
-
-
 # --------------------------------------------------------------------------- preparation
 
 #: ``_Frame.j3_guess`` before the frame's J3 solve has run (None is a result: no solution).
@@ -386,7 +369,7 @@ def _prepare(flows, camera, params, causal=False):
         usable = flow.subset(np.flatnonzero(finite))
         ok = len(usable) >= params.min_features
         if ok:
-            usable = usable.subset(_select_features(usable, params.max_features))
+            usable = usable.subset(select_features(usable, params.max_features))
         frames.append(_Frame(k, float(flow.t_s), usable, ok))
     R = camera.R_body_paper
     if params.pixel_noise_px is None and causal:
@@ -479,11 +462,10 @@ def _frame_solver_guess(frame, R):
 
 
 def _solve_frame(frame, R):
-    solve = _optional("vgraph.frame_solvers", "solve_j3_rates")
-    if solve is None or not frame.ok:
+    if not frame.ok:
         return None
     try:
-        omega_cam, t_cam, _ = solve(frame.flow)
+        omega_cam, t_cam, _ = solve_j3_rates(frame.flow)
     except (ValueError, np.linalg.LinAlgError, RuntimeError):
         return None
     omega_cam, t_cam = np.asarray(omega_cam, float), np.asarray(t_cam, float)
@@ -554,7 +536,7 @@ def _valley_candidates(frame, setup, omega, t):
 def _initial_guess(frame, setup, previous, first=False):
     """(omega_body, t_cam) to start frame ``frame`` from.
 
-    Candidates: the per-frame J3 solve (if present and enabled) and ``previous`` (the previous
+    Candidates: the per-frame J3 solve (if enabled) and ``previous`` (the previous
     frame's estimate or guess); on the ``first`` frame with features also the frame solved alone
     from the nominal guess (level flight along the body x axis), since there is no previous
     estimate. The candidate of least robust cost wins: J3's FOE-plane solve can fail where the
@@ -621,21 +603,19 @@ def _wind_features(frame, setup, omega_body):
         The ``max_wind_features`` features of largest translational flow (parallax), with the
         rotational flow of ``omega_body`` removed.
     t_fit : array, shape (3,) or None
-        ``vgraph.parallax.fit_foe``'s inverse-variance direction (paper camera axes), if that
-        module is present and the fit succeeds.
+        ``vgraph.parallax.fit_foe``'s inverse-variance direction (paper camera axes), if the
+        fit succeeds.
     """
     f = frame.flow
     mu_T, nu_T, _ = translational_flow_estimate(f.mu, f.nu, f.mu_dot, f.nu_dot,
                                                 setup.R.T @ omega_body)
     keep = setup.params.max_wind_features
-    fit_foe = _optional("vgraph.parallax", "fit_foe")
-    if fit_foe is not None:
-        t_fit, info = fit_foe(f.mu, f.nu, mu_T, nu_T, keep=min(keep, len(f)),
-                              weight="inverse_variance")
-        order = info["index"]
-        if info["status"] != "ok":
-            t_fit = None
-    if fit_foe is None or len(order) == 0:
+    t_fit, info = fit_foe(f.mu, f.nu, mu_T, nu_T, keep=min(keep, len(f)),
+                          weight="inverse_variance")
+    order = info["index"]
+    if info["status"] != "ok":
+        t_fit = None
+    if len(order) == 0:
         order = np.argsort(-np.hypot(mu_T, nu_T), kind="stable")[:keep]
         t_fit = None
     return (f.mu[order], f.nu[order], mu_T[order], nu_T[order]), t_fit
