@@ -18,13 +18,11 @@ def make_estimator(mode, lag_s=1.0, **parameters):
     from vgraph import graph_estimators as ge
 
     overrides = {k: v for k, v in parameters.items() if v is not None}
-    if mode == "smoother":
-        return ge.SmootherEstimator(**overrides)
-    if mode == "isam2":
-        return ge.IncrementalEstimator(**overrides)
+    if mode not in ge.ESTIMATORS:
+        raise ValueError(f"mode must be one of {tuple(ge.ESTIMATORS)}, got {mode!r}")
     if mode == "fixed-lag":
-        return ge.FixedLagEstimator(lag_s=lag_s, **overrides)
-    raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        overrides["lag_s"] = lag_s
+    return ge.ESTIMATORS[mode](**overrides)
 
 
 def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_features=None,
