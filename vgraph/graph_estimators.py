@@ -681,6 +681,14 @@ def _angles_of_direction(t_cam, R):
     return np.array([float(alpha), float(beta)])
 
 
+def _chain_start_or_walk(k, key, x0, initial_sigma, walk, setup):
+    """A weak prior at ``x0`` on the chain's first key, else the random walk from ``k - 1``."""
+    if k == 0:
+        return gtsam.PriorFactorVector(key(0), x0,
+                                       gtsam.noiseModel.Isotropic.Sigma(len(x0), initial_sigma))
+    return walk(k, setup)
+
+
 class _StageOne:
     """Builds stage one's factors and initial values frame by frame (shared by all modes)."""
 
@@ -697,11 +705,8 @@ class _StageOne:
                                     first=self.last_direction_k is None)
         values.insert(W(k), omega0)
         keys = [W(k)]
-        if k == 0:
-            graph.add(gtsam.PriorFactorVector(
-                W(0), omega0, gtsam.noiseModel.Isotropic.Sigma(3, setup.params.initial_rate_sigma)))
-        else:
-            graph.add(_rate_walk(k, setup))
+        graph.add(_chain_start_or_walk(k, W, omega0, setup.params.initial_rate_sigma,
+                                       _rate_walk, setup))
         if frame.ok:
             values.insert(T(k), gtsam.Unit3(t0))
             keys.append(T(k))
@@ -745,11 +750,8 @@ class _StageTwo:
         t0 = t_fit if t_fit is not None else t_cam
         a0 = _angles_of_direction(t0, setup.R) if t0 is not None else self.previous
         values.insert(A(k), a0)
-        if k == 0:
-            graph.add(gtsam.PriorFactorVector(
-                A(0), a0, gtsam.noiseModel.Isotropic.Sigma(2, setup.params.initial_angle_sigma)))
-        else:
-            graph.add(_angle_walk(k, setup))
+        graph.add(_chain_start_or_walk(k, A, a0, setup.params.initial_angle_sigma,
+                                       _angle_walk, setup))
         if frame.ok:
             t_ref = t0 if t0 is not None else setup.R.T @ _direction(a0)
             features, sigma = _parallax_features(setup, features, t_ref, rate_cov)
