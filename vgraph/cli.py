@@ -3,8 +3,8 @@ import argparse
 import sys
 from collections import Counter
 
-METHODS = ("j1", "j2", "j3")
-MODES = ("frame", "smoother", "isam2", "fixed-lag")
+from vgraph.frame_solvers import METHODS
+from vgraph.pipeline import MODES
 
 
 class UserError(Exception):
