@@ -10,7 +10,7 @@ def test_run_case_and_tables(synthetic_log):
     assert set(case.estimates) == {label for label, _, _ in demo.ESTIMATORS}
     for label, err in case.errors.items():
         assert err["p"]["n_used"] > 0 and np.isfinite(err["p"]["rms"]), label
-        assert case.cpu_s[label] >= 0.0
+        assert case.seconds[label] >= 0.0
     table = demo.format_error_table(case, demo.PAPER_TWO_NORM["noisy"], "Table 2")
     lines = table.splitlines()
     j3 = next(line for line in lines if line.startswith("J3  ") and "|" in line)

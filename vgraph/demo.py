@@ -43,7 +43,7 @@ class CaseResult:
     log: object
     estimates: dict = field(default_factory=dict)   # label -> estimates table
     errors: dict = field(default_factory=dict)      # label -> evaluate() result
-    cpu_s: dict = field(default_factory=dict)       # label -> CPU seconds
+    seconds: dict = field(default_factory=dict)     # label -> seconds by run_case's clock
 
 
 def _say(message, progress):
@@ -51,15 +51,16 @@ def _say(message, progress):
         print(message, file=sys.stderr, flush=True)
 
 
-def run_case(name, log, progress=False, estimators=ESTIMATORS):
-    """Run every estimator on one log; CPU time is measured per estimator (flow excluded)."""
+def run_case(name, log, progress=False, estimators=ESTIMATORS, clock=time.process_time):
+    """Run every estimator on one log and evaluate it; each is timed by ``clock`` (CPU time by
+    default), flow from tracks excluded."""
     case = CaseResult(name, log)
     flows = log_flows(log)
     for label, method, mode in estimators:
         _say(f"[{name}] {label}", progress)
-        start = time.process_time()
+        start = clock()
         est = estimate_flows(flows, log.camera, method=method, mode=mode, progress=progress)
-        case.cpu_s[label] = time.process_time() - start
+        case.seconds[label] = clock() - start
         case.estimates[label] = estimates_to_columns(est)
         case.errors[label] = evaluate(case.estimates[label], log.truth)
     return case
@@ -99,10 +100,10 @@ def format_cpu_table(cases, flight_s):
     head = f"{'method':14s}" + "".join(f"{n + ' CPU s':>22s}" for n in names) \
         + "".join(f"{n + ' x real time':>26s}" for n in names) + "   paper MATLAB CPU s"
     lines = [f"CPU time for the {flight_s:.1f} s flight (this machine, one process)", head]
-    for label in cases[0].cpu_s:
+    for label in cases[0].seconds:
         paper = PAPER_CPU_S.get(label)
-        lines.append(f"{label:14s}" + "".join(f"{c.cpu_s[label]:22.2f}" for c in cases)
-                     + "".join(f"{c.cpu_s[label] / flight_s:26.3f}" for c in cases)
+        lines.append(f"{label:14s}" + "".join(f"{c.seconds[label]:22.2f}" for c in cases)
+                     + "".join(f"{c.seconds[label] / flight_s:26.3f}" for c in cases)
                      + (f"   {paper[0]:.1f} / {paper[1]:.1f}" if paper else "   -"))
     return "\n".join(lines)
 

@@ -24,10 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vgraph.evaluate import evaluate
-from vgraph.flow import log_flows
-from vgraph.pipeline import estimate_flows
-from vgraph.results import estimates_to_columns
+from vgraph.demo import run_case
 
 #: (label, method, mode) of the estimators compared.
 ESTIMATORS = (("J1", "j1", "frame"), ("J2", "j2", "frame"), ("J3", "j3", "frame"),
@@ -456,15 +453,8 @@ def estimator_errors(log, estimators=ESTIMATORS, progress=False, name=""):
     wall_s : dict
         label -> wall time of the estimator (flow excluded), s.
     """
-    flows = log_flows(log)
-    errors, wall = {}, {}
-    for label, method, mode in estimators:
-        _say(f"[{name}] {label}", progress)
-        start = time.perf_counter()
-        est = estimate_flows(flows, log.camera, method=method, mode=mode, progress=progress)
-        wall[label] = time.perf_counter() - start
-        errors[label] = evaluate(estimates_to_columns(est), log.truth)
-    return errors, wall
+    case = run_case(name, log, progress=progress, estimators=estimators, clock=time.perf_counter)
+    return case.errors, case.seconds
 
 
 @dataclass
