@@ -16,7 +16,7 @@ defaults (whitened vs raw residual, robust kernel on clean and outlier data, rat
 spectral densities, ``max_features``), on an F-16-like manoeuvre: rates up to 1.5 rad/s that
 change within 0.5 s, uniform +-0.5 px pixel noise as in the paper.
 
-``--flights`` prints the same figures on the simulated flights (``datasets.scenario``:
+``--flights`` prints the same figures on the simulated flights (``vgraph.datasets.scenario``:
 ``paper``, ``cruise``, ``low-slow``; noise-free and uniform +-0.5 px, seed 0): per-frame J3
 (``vgraph.frame_solvers.solve_log``), the default smoother and the fixed-lag smoother, RMS of
 p, q, r (deg/s, every frame) and alpha, beta (deg, frames with a finite estimate; ``@J3`` on the
@@ -40,10 +40,10 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import T, W
 
-from datasets.camera import CameraModel
-from factors import flow_model as fm
-from factors import frames
-from factors import gtsam_factors as gf
+from vgraph.datasets.camera import CameraModel
+from vgraph.factors import flow_model as fm
+from vgraph.factors import frames
+from vgraph.factors import gtsam_factors as gf
 from vgraph import graph_estimators as ge
 from vgraph.flow import FrameFlow
 
@@ -334,7 +334,7 @@ _FLIGHT_COLUMNS = ("p_rad_s", "q_rad_s", "r_rad_s", "alpha_rad", "beta_rad")
 
 def flight_logs(name):
     """{noise_px: (flows, camera, truth)} of scenario ``name``, noise-free and +-0.5 px."""
-    from datasets.simulate import simulate_logs
+    from vgraph.datasets.simulate import simulate_logs
     from vgraph.flow import log_flows
 
     _, logs = simulate_logs(name, (0.0, 0.5), seed=0)

@@ -27,8 +27,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from factors import flow_model as fm  # noqa: E402
-from factors import frames  # noqa: E402
+from vgraph.factors import flow_model as fm  # noqa: E402
+from vgraph.factors import frames  # noqa: E402
 from vgraph import frame_solvers as fs  # noqa: E402
 from vgraph.flow import FrameFlow  # noqa: E402
 
@@ -101,8 +101,8 @@ def breakdown(flows, R):
 
 def paper_log(methods, budgets):
     """Accuracy and time of the per-frame methods on the simulated paper flight per budget."""
-    from datasets.scenario import load_scenario
-    from datasets.simulate import log_from_scene, simulate_scene
+    from vgraph.datasets.scenario import load_scenario
+    from vgraph.datasets.simulate import log_from_scene, simulate_scene
     from vgraph.flow import log_flows
 
     sc = load_scenario("paper")

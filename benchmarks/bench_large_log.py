@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from datasets import flightlog
-from datasets.synthetic import make_synthetic_log
+from vgraph.datasets import flightlog
+from vgraph.datasets.synthetic import make_synthetic_log
 from vgraph.evaluate import evaluate
 from vgraph.flow import log_flows
 from vgraph.pipeline import estimate_flows

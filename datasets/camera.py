@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from factors import frames
+from vgraph.factors import frames
 
 
 @dataclass(frozen=True)

@@ -129,9 +129,9 @@ def build_city_along(north, east, down, spec, ground, clutter, seed=0):
     ----------
     north, east, down : array, shape (N,)
         The flight path, NED, m (ground at ``down = 0``).
-    spec : datasets.scenario.CitySpec
-    ground : datasets.scenario.GroundSpec
-    clutter : datasets.scenario.ClutterSpec
+    spec : vgraph.datasets.scenario.CitySpec
+    ground : vgraph.datasets.scenario.GroundSpec
+    clutter : vgraph.datasets.scenario.ClutterSpec
     seed : int
 
     Returns
@@ -206,9 +206,9 @@ def build_city(scenario, truth):
 
     Parameters
     ----------
-    scenario : datasets.scenario.Scenario
+    scenario : vgraph.datasets.scenario.Scenario
     truth : table
-        From :func:`datasets.flight.simulate_flight`; uses ``north_m, east_m, down_m``.
+        From :func:`vgraph.datasets.flight.simulate_flight`; uses ``north_m, east_m, down_m``.
 
     Returns
     -------

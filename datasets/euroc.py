@@ -39,10 +39,10 @@ import cv2
 import numpy as np
 import yaml
 
-from datasets.camera import CameraModel
-from datasets.flightlog import LogFormatError, write_camera, write_truth
-from datasets.flightlog import write_frames
-from factors import frames as axes
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.flightlog import LogFormatError, write_camera, write_truth
+from vgraph.datasets.flightlog import write_frames
+from vgraph.factors import frames as axes
 
 @dataclass
 class EurocImport:

@@ -213,7 +213,7 @@ def simulate_flight(scenario, steps_per_frame=None):
     Parameters
     ----------
     scenario : Scenario
-        From :func:`datasets.scenario.load_scenario`.
+        From :func:`vgraph.datasets.scenario.load_scenario`.
     steps_per_frame : int, optional
         JSBSim steps per camera frame; default the smallest giving a step of at most 1/120 s.
 

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 import yaml
 
-from datasets.camera import CameraModel
-from factors import frames
+from vgraph.datasets.camera import CameraModel
+from vgraph.factors import frames
 
 CAMERA_FILE = "camera.yaml"
 TRACKS_FILE = "tracks.csv"
@@ -640,7 +640,7 @@ def _is_number(x):
 
 
 def read_camera(path):
-    """Read ``camera.yaml`` into a :class:`~datasets.camera.CameraModel`.
+    """Read ``camera.yaml`` into a :class:`~vgraph.datasets.camera.CameraModel`.
 
     Raises
     ------
@@ -736,7 +736,7 @@ def camera_to_dict(camera):
 
 
 def write_camera(path, camera):
-    """Write a :class:`~datasets.camera.CameraModel` to ``camera.yaml`` (exact floats)."""
+    """Write a :class:`~vgraph.datasets.camera.CameraModel` to ``camera.yaml`` (exact floats)."""
     path = os.fspath(path)
     # PyYAML writes floats with repr, so the values read back are bit-identical.
     text = yaml.safe_dump(camera_to_dict(camera), sort_keys=False, default_flow_style=None)
@@ -780,7 +780,7 @@ def write_log(directory, camera, tracks=None, truth=None):
     ----------
     directory : str or path
     camera : CameraModel or FlightLog
-        A :class:`FlightLog` (e.g. from :func:`datasets.synthetic.make_synthetic_log`) writes
+        A :class:`FlightLog` (e.g. from :func:`vgraph.datasets.synthetic.make_synthetic_log`) writes
         its camera, tracks and truth; ``tracks`` and ``truth`` must then be omitted.
     tracks : dict, see :func:`read_tracks`
     truth : dict or None, see :func:`read_truth`

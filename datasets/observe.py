@@ -7,7 +7,7 @@ centre of gravity (as in the paper), mounted with ``camera.R_body_camera``.
 """
 import numpy as np
 
-from datasets.flight import rotation_ned_from_body
+from vgraph.datasets.flight import rotation_ned_from_body
 
 # A point on a face touches its own box at the segment's end; stopping the segment this far
 # short of the point (a fraction of its length) leaves that contact out.
@@ -138,12 +138,12 @@ def visible_points(city, position_ned, R_ned_body, camera):
 
     Parameters
     ----------
-    city : datasets.city.City
+    city : vgraph.datasets.city.City
     position_ned : array, shape (3,)
         Camera position, NED, m.
     R_ned_body : array, shape (3, 3)
         Body-to-NED rotation.
-    camera : datasets.camera.CameraModel
+    camera : vgraph.datasets.camera.CameraModel
 
     Returns
     -------
@@ -196,10 +196,10 @@ def observe_flight(city, truth, camera, progress=False):
 
     Parameters
     ----------
-    city : datasets.city.City
+    city : vgraph.datasets.city.City
     truth : table
         ``t_s, phi_rad, theta_rad, psi_rad, north_m, east_m, down_m`` per frame.
-    camera : datasets.camera.CameraModel
+    camera : vgraph.datasets.camera.CameraModel
     progress : bool
         Show a progress bar on stderr.
 

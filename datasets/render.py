@@ -1,6 +1,6 @@
 """Render a simulated city to camera images by ray casting on the CPU.
 
-The world is the one of :mod:`datasets.city`: flat ground at ``down = 0`` (NED), axis-aligned box
+The world is the one of :mod:`vgraph.datasets.city`: flat ground at ``down = 0`` (NED), axis-aligned box
 buildings standing on it, and sky beyond. Every pixel's ray is computed once per camera from the
 camera model (intrinsics, OpenCV lens distortion via ``cv2.undistortPoints``, mount
 ``R_body_camera``), so the images show the world exactly as :meth:`CameraModel.project` maps it:
@@ -32,7 +32,7 @@ import numpy as np
 
 # frames.csv is a log-format file: its reader and writer live in flightlog (re-exported here for
 # callers that import them from this module).
-from datasets.flightlog import write_frames
+from vgraph.datasets.flightlog import write_frames
 
 _TILE_PX = 16
 _SKY_ZENITH = 0.62          # grey levels in [0, 1]

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from datasets.camera import CameraModel
-from factors import frames
+from vgraph.datasets.camera import CameraModel
+from vgraph.factors import frames
 
 PITCH_MODES = ("q_deg_s", "theta_deg", "gamma_deg", "altitude_m")
 ROLL_MODES = ("phi_deg", "p_deg_s", "heading_deg")
@@ -68,7 +68,7 @@ class Segment:
 
 @dataclass(frozen=True)
 class CitySpec:
-    """Parameters of the generated city (see :mod:`datasets.city`); lengths in m."""
+    """Parameters of the generated city (see :mod:`vgraph.datasets.city`); lengths in m."""
 
     corridor_half_width_m: float = 350.0
     ahead_m: float = 1500.0
@@ -144,7 +144,7 @@ class Scenario:
 
 
 def _scenario_dir():
-    return resources.files("datasets") / "scenarios"
+    return resources.files("vgraph.datasets") / "scenarios"
 
 
 def list_scenarios():

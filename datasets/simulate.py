@@ -1,10 +1,10 @@
 """A whole simulated flight log from a scenario: fly, build the city, film it, add noise."""
 import numpy as np
 
-from datasets.city import build_city
-from datasets.flight import simulate_flight
-from datasets.observe import add_pixel_noise, assign_track_ids, observe_flight
-from datasets.scenario import Scenario, load_scenario
+from vgraph.datasets.city import build_city
+from vgraph.datasets.flight import simulate_flight
+from vgraph.datasets.observe import add_pixel_noise, assign_track_ids, observe_flight
+from vgraph.datasets.scenario import Scenario, load_scenario
 
 
 def simulate(scenario, noise_px=0.0, noise="uniform", seed=0, out_dir=None, progress=False,
@@ -30,16 +30,16 @@ def simulate(scenario, noise_px=0.0, noise="uniform", seed=0, out_dir=None, prog
 
     Returns
     -------
-    datasets.flightlog.FlightLog
+    vgraph.datasets.flightlog.FlightLog
         ``camera`` with ``trim_speed_m_s`` = the initial airspeed; ``tracks`` (``frame, t_s,
-        track_id, x_px, y_px``); ``truth`` (see :func:`datasets.flight.simulate_flight`).
+        track_id, x_px, y_px``); ``truth`` (see :func:`vgraph.datasets.flight.simulate_flight`).
 
     Raises
     ------
     ValueError
         Bad noise settings, or ``render`` without ``out_dir``; ScenarioError for a bad scenario.
     """
-    from datasets.flightlog import write_log
+    from vgraph.datasets.flightlog import write_log
 
     if isinstance(noise_px, bool) or not isinstance(noise_px, (int, float)) \
             or not np.isfinite(noise_px) or noise_px < 0:
@@ -56,7 +56,7 @@ def simulate(scenario, noise_px=0.0, noise="uniform", seed=0, out_dir=None, prog
         log.path = str(out_dir)
         write_log(out_dir, scenario.camera, log.tracks, truth)
         if render:
-            from datasets.render import render_frames
+            from vgraph.datasets.render import render_frames
             render_frames(scenario.camera, city, truth, out_dir, progress=progress)
     return log
 
@@ -68,10 +68,10 @@ def log_from_scene(scenario, truth, obs, noise_px=0.0, noise="uniform", seed=0):
 
     Returns
     -------
-    datasets.flightlog.FlightLog
+    vgraph.datasets.flightlog.FlightLog
         With ``path`` None.
     """
-    from datasets.flightlog import FlightLog
+    from vgraph.datasets.flightlog import FlightLog
 
     x, y = add_pixel_noise(obs["x_px"], obs["y_px"], noise_px, kind=noise, seed=seed)
     tracks = {"frame": obs["frame"], "t_s": obs["t_s"],
@@ -95,8 +95,8 @@ def simulate_logs(scenario, noise_levels_px=(0.0, 0.5), noise="uniform", seed=0,
 
     Returns
     -------
-    city : datasets.city.City
-    logs : list of datasets.flightlog.FlightLog
+    city : vgraph.datasets.city.City
+    logs : list of vgraph.datasets.flightlog.FlightLog
         One log per noise level, in order, sharing the flight's truth.
     """
     if not isinstance(scenario, Scenario):
@@ -111,10 +111,10 @@ def simulate_scene(scenario, progress=False):
     Returns
     -------
     truth : table
-        See :func:`datasets.flight.simulate_flight`.
-    city : datasets.city.City
+        See :func:`vgraph.datasets.flight.simulate_flight`.
+    city : vgraph.datasets.city.City
     obs : table
-        See :func:`datasets.observe.observe_flight` (``point`` indexes ``city.points``).
+        See :func:`vgraph.datasets.observe.observe_flight` (``point`` indexes ``city.points``).
     """
     truth = simulate_flight(scenario)
     city = build_city(scenario, truth)

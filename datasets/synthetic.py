@@ -6,15 +6,15 @@ quaternion) and position are integrated together by RK4 with small substeps. Eve
 of the camera and inside the image is projected with :meth:`CameraModel.project` (lens distortion
 included), optionally with pixel noise, and logged with ``track_id`` = point index.
 
-Use :func:`make_synthetic_log`; write the result with :func:`datasets.flightlog.write_log`.
+Use :func:`make_synthetic_log`; write the result with :func:`vgraph.datasets.flightlog.write_log`.
 """
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from datasets.camera import CameraModel
-from datasets.flightlog import FlightLog
-from factors import frames
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.flightlog import FlightLog
+from vgraph.factors import frames
 
 
 def default_omega_body(t):
@@ -52,7 +52,7 @@ def camera_mount(pitch_down_rad=0.0, yaw_right_rad=0.0, roll_rad=0.0):
 
 @dataclass
 class SyntheticLog(FlightLog):
-    """A :class:`~datasets.flightlog.FlightLog` with the hidden state that made it.
+    """A :class:`~vgraph.datasets.flightlog.FlightLog` with the hidden state that made it.
 
     Attributes
     ----------

@@ -1,6 +1,6 @@
 """The optical-flow model of a camera at the centre of gravity (Eqs. 12, 15, 19-24).
 
-Everything here is in the paper's camera axes of one camera (see :mod:`factors.frames`):
+Everything here is in the paper's camera axes of one camera (see :mod:`vgraph.factors.frames`):
 ``omega`` and ``V`` are the camera-axis angular rate and velocity. For the paper's nose camera
 ``omega = (-r, q, p)`` and ``V = (-w, v, u)``, and the formulas below reduce to Eqs. 15a-15b.
 """

@@ -18,7 +18,7 @@ evaluated in numpy, with the robust kernel applied per feature inside it the way
 ``sqrt(weight)``), so both layouts linearise to the same system. The per-frame layout makes one
 Python callback per frame instead of one per feature.
 
-Residuals (see :mod:`factors.foe_residual`): whitened, the translational flow's component
+Residuals (see :mod:`vgraph.factors.foe_residual`): whitened, the translational flow's component
 perpendicular to the ray from the FOE, 1/s, whose noise is the flow noise itself; raw, Eq. 38 in
 homogeneous form, whose noise grows with the feature's distance from the FOE.
 """

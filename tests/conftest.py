@@ -1,15 +1,15 @@
 """Shared pytest fixtures.
 
 ``synthetic_log(**kwargs)``
-    Factory: :func:`datasets.synthetic.make_synthetic_log` with those keyword arguments (same
+    Factory: :func:`vgraph.datasets.synthetic.make_synthetic_log` with those keyword arguments (same
     defaults: 30 frames at 30 fps, 300 points, ~100 m/s with rates 0.1-1 rad/s, nose camera
     640x480 60 deg HFOV, no noise, seed 0). Logs are built once per session for each distinct
     set of arguments and handed out as deep copies, so a test may modify what it gets.
-    The result is a :class:`datasets.synthetic.SyntheticLog` (``camera``, ``tracks``,
+    The result is a :class:`vgraph.datasets.synthetic.SyntheticLog` (``camera``, ``tracks``,
     ``truth``, ``path`` None, plus the hidden ``points_ned``, ``R_ned_body``, ``position_ned``,
     ``frame_t_s``, ``omega_body(t)``, ``velocity_body(t)`` and ``eta_paper(frame, ids)``).
 ``synthetic_log_dir(**kwargs)``
-    Factory: the same log written with :func:`datasets.flightlog.write_log` into a fresh
+    Factory: the same log written with :func:`vgraph.datasets.flightlog.write_log` into a fresh
     temporary directory; returns ``(directory, log)``.
 ``rng``
     ``np.random.default_rng(0)``.
@@ -19,8 +19,8 @@ import copy
 import numpy as np
 import pytest
 
-from datasets import flightlog
-from datasets.synthetic import make_synthetic_log
+from vgraph.datasets import flightlog
+from vgraph.datasets.synthetic import make_synthetic_log
 
 
 def _key(kwargs):

@@ -3,12 +3,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from datasets.camera import CameraModel
-from datasets.city import FACE_NORMALS, FACES_PER_BOX, City, build_city, face_points
-from datasets.flight import simulate_flight
-from datasets.observe import (add_pixel_noise, assign_track_ids, observe_flight,
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.city import FACE_NORMALS, FACES_PER_BOX, City, build_city, face_points
+from vgraph.datasets.flight import simulate_flight
+from vgraph.datasets.observe import (add_pixel_noise, assign_track_ids, observe_flight,
                               segments_blocked, visible_points)
-from datasets.scenario import load_scenario
+from vgraph.datasets.scenario import load_scenario
 
 NOSE = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 

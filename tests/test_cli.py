@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from datasets import flightlog
+from vgraph.datasets import flightlog
 from vgraph.cli import main
 
 
@@ -73,7 +73,7 @@ def test_scenarios_lists_the_shipped_ones(capsys):
 
 def test_track_writes_tracks_from_frames(tmp_path, capsys):
     import cv2
-    from datasets.camera import CameraModel
+    from vgraph.datasets.camera import CameraModel
 
     rng = np.random.default_rng(0)
     texture = cv2.GaussianBlur((rng.random((300, 400)) * 255).astype(np.uint8), (0, 0), 2.0)

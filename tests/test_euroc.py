@@ -3,9 +3,9 @@ import cv2
 import numpy as np
 import pytest
 
-from datasets.euroc import import_euroc, read_euroc_camera, read_sensor_yaml
-from datasets.flightlog import LogFormatError, read_camera
-from datasets.flightlog import read_frames
+from vgraph.datasets.euroc import import_euroc, read_euroc_camera, read_sensor_yaml
+from vgraph.datasets.flightlog import LogFormatError, read_camera
+from vgraph.datasets.flightlog import read_frames
 
 # cam0 of EuRoC's MH_01_easy, as shipped (OpenCV's YAML directive included).
 CAM0_YAML = """%YAML:1.0
@@ -161,7 +161,7 @@ def test_frames_outside_the_gyro_span_are_dropped(tmp_path):
 
 
 def test_imported_log_can_be_tracked(tmp_path):
-    from datasets.flightlog import read_tracks
+    from vgraph.datasets.flightlog import read_tracks
     from vgraph.tracker import track_log
 
     _recording(tmp_path / "rec")

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from datasets.city import City, face_points
+from vgraph.datasets.city import City, face_points
 from vgraph import figures
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

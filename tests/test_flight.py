@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import yaml
 
-from datasets.flight import TRUTH_COLUMNS, rotation_ned_from_body, simulate_flight
-from datasets.scenario import ScenarioError, list_scenarios, load_scenario, scenario_from_dict
+from vgraph.datasets.flight import TRUTH_COLUMNS, rotation_ned_from_body, simulate_flight
+from vgraph.datasets.scenario import ScenarioError, list_scenarios, load_scenario, scenario_from_dict
 
 
 @pytest.fixture(scope="module")
@@ -158,7 +158,7 @@ def test_rates_agree_with_attitude_changes(paper_truth):
 
 def test_unflyable_scenarios_are_one_clear_error():
     import dataclasses
-    from datasets.flight import FlightError
+    from vgraph.datasets.flight import FlightError
     fast = dataclasses.replace(load_scenario("low-slow"), airspeed_m_s=300.0)
     with pytest.raises(FlightError, match="low-slow.yaml: JSBSim could not trim c172p"):
         simulate_flight(fast)

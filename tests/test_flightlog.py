@@ -4,9 +4,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from datasets import flightlog as fl
-from datasets.camera import CameraModel
-from datasets.synthetic import camera_mount
+from vgraph.datasets import flightlog as fl
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.synthetic import camera_mount
 from vgraph.results import FrameEstimate, estimates_to_columns
 
 TRACKS_HEADER = "frame,t_s,track_id,x_px,y_px\n"

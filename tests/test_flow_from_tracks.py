@@ -1,6 +1,6 @@
 """Flow from tracks: exact on polynomial tracks, O(dt^2) against the flow model on synthetic truth.
 
-Tolerances reached against ``factors.flow_model.optical_flow`` at the synthetic truth (30 fps,
+Tolerances reached against ``vgraph.factors.flow_model.optical_flow`` at the synthetic truth (30 fps,
 ~100 m/s, rates up to 1 rad/s, depths 30-300 m): with ``s = (|V|/d + |omega|)(1 + mu^2 + nu^2)``
 the feature's own rate scale (1/s), central differences are within ``0.5 dt^2 s^3`` (Taylor
 remainder ``dt^2/6 f'''``; 0.31 seen) and one-sided ones within ``1.0 dt s^2`` (``dt/2 f''``; 0.54
@@ -10,10 +10,10 @@ central error about 1e-3 of the median flow; halving dt divides central errors b
 import numpy as np
 import pytest
 
-from datasets.camera import CameraModel
-from datasets.synthetic import camera_mount
-from factors import flow_model as fm
-from factors import frames
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.synthetic import camera_mount
+from vgraph.factors import flow_model as fm
+from vgraph.factors import frames
 from vgraph.flow import FrameFlow, flows_from_tracks, log_flows
 
 DISTORTED = CameraModel.from_fov(distortion=np.array([-0.25, 0.08, 0.001, -0.0015, -0.01]))

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from factors import flow_model as fm
-from factors import frames
+from vgraph.factors import flow_model as fm
+from vgraph.factors import frames
 
 
 def _rotation(rng):

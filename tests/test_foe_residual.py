@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22
 
-from factors import flow_model as fm
-from factors.foe_residual import expansion, foe_residual
+from vgraph.factors import flow_model as fm
+from vgraph.factors.foe_residual import expansion, foe_residual
 
 
 def _frame(rng, n=40):

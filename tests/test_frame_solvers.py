@@ -1,6 +1,6 @@
 """The per-frame estimators J1, J2, J3 on flow with known truth.
 
-Frames are built from :mod:`factors.flow_model`: random features (60 deg x 47 deg field), depths
+Frames are built from :mod:`vgraph.factors.flow_model`: random features (60 deg x 47 deg field), depths
 30-1500 m, known body rates and velocity, for a nose camera and cameras turned 25 deg (pitched
 down) and 20 deg (yawed right, rolled). "0.5 px" flow noise is Gaussian with std
 ``0.5 px / 554 px * 30 /s = 0.027 /s`` on each flow component (0.5 px position noise at 30 fps,
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
-from datasets.camera import CameraModel
-from datasets.synthetic import camera_mount, make_synthetic_log
-from factors import flow_model as fm
-from factors import frames
-from factors.foe_residual import expansion, foe_residual, translational_flow_estimate
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.synthetic import camera_mount, make_synthetic_log
+from vgraph.factors import flow_model as fm
+from vgraph.factors import frames
+from vgraph.factors.foe_residual import expansion, foe_residual, translational_flow_estimate
 from vgraph import frame_solvers as fs
 from vgraph import least_squares
 from vgraph.flow import FrameFlow, log_flows
@@ -595,7 +595,7 @@ def test_solve_small_matches_numpy_solve(fallback, monkeypatch):
 @pytest.mark.parametrize("whiten", [False, True])
 def test_residual_function_matches_foe_residual(whiten):
     """The solver's residuals (rotational-flow matrix built once, last Jacobian kept) equal
-    factors.foe_residual.foe_residual and its Jacobians to 1e-14 relative, also when asked
+    vgraph.factors.foe_residual.foe_residual and its Jacobians to 1e-14 relative, also when asked
     again at an earlier point."""
     rng = np.random.default_rng(33)
     flow, R, truth = _frame(rng, MOUNTS["pitched25"], n=30, noise=NOISE_05PX)
@@ -660,7 +660,7 @@ def test_gram_normal_plane_equals_generic():
 
 def test_sign_by_expansion_matches_expansion():
     """J3's written-out expansion test (rotational-flow matrix at hand) signs t as
-    factors.foe_residual.expansion does, for both signs and random directions and rates."""
+    vgraph.factors.foe_residual.expansion does, for both signs and random directions and rates."""
     rng = np.random.default_rng(36)
     flow, R, truth = _frame(rng, MOUNTS["pitched25"], n=40, noise=NOISE_05PX)
     A = fm.rotational_flow_matrix(flow.mu, flow.nu)

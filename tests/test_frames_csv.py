@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from datasets import flightlog as fl
+from vgraph.datasets import flightlog as fl
 
 HEADER = "frame,t_s,file\n"
 
@@ -85,5 +85,5 @@ def test_order_is_checked_on_reading(tmp_path):
 
 
 def test_render_and_import_write_frames_with_the_log_format_function():
-    from datasets import euroc, render
+    from vgraph.datasets import euroc, render
     assert render.write_frames is fl.write_frames and euroc.write_frames is fl.write_frames

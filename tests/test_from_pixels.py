@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 import yaml
 
-from datasets.city import build_city
-from datasets.flightlog import read_log, read_tracks
-from datasets.scenario import load_scenario
-from datasets.simulate import simulate
+from vgraph.datasets.city import build_city
+from vgraph.datasets.flightlog import read_log, read_tracks
+from vgraph.datasets.scenario import load_scenario
+from vgraph.datasets.simulate import simulate
 from vgraph import tracking_report as tr
 from vgraph.evaluate import evaluate
 from vgraph.pipeline import estimate_log

@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from datasets.camera import CameraModel
-from datasets.synthetic import camera_mount
-from factors import flow_model as fm
-from factors import frames
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.synthetic import camera_mount
+from vgraph.factors import flow_model as fm
+from vgraph.factors import frames
 from vgraph import graph_estimators as ge
 from vgraph.flow import FrameFlow
 from vgraph.frame_solvers import solve_j3_rates

@@ -7,9 +7,9 @@ from gtsam.symbol_shorthand import A, T, W
 from gtsam.utils.numerical_derivative import (numericalDerivative11, numericalDerivative21,
                                               numericalDerivative22)
 
-from factors import flow_model as fm
-from factors import frames
-from factors import gtsam_factors as gf
+from vgraph.factors import flow_model as fm
+from vgraph.factors import frames
+from vgraph.factors import gtsam_factors as gf
 
 R_NOSE = frames.body_from_paper(frames.R_BODY_CAMERA_NOSE)
 

@@ -12,7 +12,7 @@ compared with it on exactly those frames.
 import numpy as np
 import pytest
 
-from datasets.simulate import simulate_logs
+from vgraph.datasets.simulate import simulate_logs
 from vgraph.flow import log_flows
 from vgraph.frame_solvers import solve_log
 from vgraph.graph_estimators import SmootherEstimator

@@ -3,7 +3,7 @@ infinity), the expansion sign, feature keeping, weights, and degenerate input.""
 import numpy as np
 import pytest
 
-from factors import flow_model as fm
+from vgraph.factors import flow_model as fm
 from vgraph.parallax import fit_foe, foe_sensitivity, symmetric_eig2, tangent_basis
 
 

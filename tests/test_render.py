@@ -5,15 +5,15 @@ import cv2
 import numpy as np
 import pytest
 
-from datasets.camera import CameraModel
-from datasets.flightlog import read_frames, write_frames
-from datasets.render import (CityRenderer, R_ned_body_from_euler, cell_noise, pulse_train,
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.flightlog import read_frames, write_frames
+from vgraph.datasets.render import (CityRenderer, R_ned_body_from_euler, cell_noise, pulse_train,
                              render_frame, render_frames)
 
 
 @dataclass
 class _City:
-    """Stand-in with the contract's field of datasets.city.City."""
+    """Stand-in with the contract's field of vgraph.datasets.city.City."""
     boxes: np.ndarray
 
 

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from datasets.flightlog import read_log
-from datasets.scenario import load_scenario, scenario_from_dict
-from datasets.simulate import simulate
+from vgraph.datasets.flightlog import read_log
+from vgraph.datasets.scenario import load_scenario, scenario_from_dict
+from vgraph.datasets.simulate import simulate
 
 
 def _short_scenario():
@@ -102,7 +102,7 @@ def test_simulation_prints_nothing(capfd):
 
 
 def test_simulate_logs_flies_once_for_every_noise_level():
-    from datasets.simulate import simulate_logs
+    from vgraph.datasets.simulate import simulate_logs
     scenario = load_scenario("paper")
     city, (clean, noisy, clean_again) = simulate_logs(scenario, (0.0, 0.5, 0.0), seed=3)
     assert clean.truth is noisy.truth and len(city.boxes) > 0

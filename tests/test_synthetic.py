@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from datasets.camera import CameraModel
-from datasets.synthetic import camera_mount, make_synthetic_log
-from factors import frames
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.synthetic import camera_mount, make_synthetic_log
+from vgraph.factors import frames
 
 DISTORTED = CameraModel.from_fov(distortion=np.array([-0.25, 0.08, 0.001, -0.0015, -0.01]))
 

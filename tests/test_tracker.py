@@ -3,8 +3,8 @@ import cv2
 import numpy as np
 import pytest
 
-from datasets.camera import CameraModel
-from datasets.flightlog import read_tracks, write_camera, write_frames, write_tracks
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.flightlog import read_tracks, write_camera, write_frames, write_tracks
 from vgraph.tracker import EXACT_TRACKS_FILE, FeatureTracker, track_frames, track_log
 
 W, H = 320, 240

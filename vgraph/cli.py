@@ -92,7 +92,7 @@ def build_parser():
 
 
 def _cmd_estimate(args):
-    from datasets.flightlog import read_log, write_estimates
+    from vgraph.datasets.flightlog import read_log, write_estimates
     from vgraph.pipeline import estimate_log
     from vgraph.results import estimates_to_columns
     from pathlib import Path
@@ -113,7 +113,7 @@ def _cmd_estimate(args):
 
 def _cmd_evaluate(args):
     from pathlib import Path
-    from datasets.flightlog import read_estimates, read_truth
+    from vgraph.datasets.flightlog import read_estimates, read_truth
     from vgraph.evaluate import evaluate, format_evaluation
 
     truth_path = Path(args.log) / "truth.csv"
@@ -126,7 +126,7 @@ def _cmd_evaluate(args):
 
 
 def _cmd_simulate(args):
-    from datasets.simulate import simulate
+    from vgraph.datasets.simulate import simulate
 
     log = simulate(args.scenario, noise_px=args.noise_px, noise=args.noise, seed=args.seed,
                    out_dir=args.out, render=args.render, progress=not args.quiet)
@@ -135,7 +135,7 @@ def _cmd_simulate(args):
 
 
 def _cmd_scenarios(args):
-    from datasets.scenario import list_scenarios
+    from vgraph.datasets.scenario import list_scenarios
 
     for name, summary in list_scenarios():
         print(f"{name:12s} {summary}")
@@ -160,7 +160,7 @@ def _cmd_track(args):
 
 
 def _cmd_import_euroc(args):
-    from datasets.euroc import import_euroc
+    from vgraph.datasets.euroc import import_euroc
 
     import_euroc(args.path, args.out, progress=not args.quiet)
     print(f"wrote {args.out}")

@@ -152,8 +152,8 @@ def run_demo(out_dir="demo_out", progress=True, scenario="paper", noise_px=0.5, 
     list of CaseResult
         The noise-free and the noisy case.
     """
-    from datasets.flightlog import write_estimates, write_log
-    from datasets.simulate import simulate_logs
+    from vgraph.datasets.flightlog import write_estimates, write_log
+    from vgraph.datasets.simulate import simulate_logs
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

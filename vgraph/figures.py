@@ -197,7 +197,7 @@ def plot_trajectory(truth, city, path, title="Trajectory through the city", labe
     ----------
     truth : table
         ``t_s, north_m, east_m, down_m`` (NED, m, ground at ``down = 0``).
-    city : datasets.city.City or None
+    city : vgraph.datasets.city.City or None
         Its ``boxes`` are drawn (footprints shaded by height; heights in the side view) and its
         ground points shown faintly in the top view.
     path : str or Path

@@ -3,7 +3,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from factors import frames
+from vgraph.factors import frames
 
 
 @dataclass
@@ -11,7 +11,7 @@ class FrameFlow:
     """Measured optical flow of the features seen at one frame.
 
     All image quantities are in the paper's normalised image axes of the camera
-    (``mu`` up, ``nu`` right, focal length 1; see :mod:`factors.frames`).
+    (``mu`` up, ``nu`` right, focal length 1; see :mod:`vgraph.factors.frames`).
 
     Attributes
     ----------
@@ -55,7 +55,7 @@ def flows_from_tracks(tracks, camera, one_sided="fallback"):
     """Optical flow of every tracked feature at every frame, by finite differences of its track.
 
     Pixels are undistorted and normalised with ``camera.normalise`` and mapped to the paper's
-    image axes (:func:`factors.frames.paper_from_normalised_cv`). A feature seen at the previous
+    image axes (:func:`vgraph.factors.frames.paper_from_normalised_cv`). A feature seen at the previous
     and the next frame of the log gets the 3-point central difference for non-uniform steps
     (error O(dt^2)). One seen at only one neighbouring frame has the two-frame one-sided
     difference, which is the flow half a frame away: its error, angular acceleration times
@@ -68,8 +68,8 @@ def flows_from_tracks(tracks, camera, one_sided="fallback"):
     ----------
     tracks : dict of str -> array, shape (N,)
         ``frame`` (int), ``t_s`` (s), ``track_id`` (int), ``x_px``, ``y_px`` (distorted pixels,
-        OpenCV convention), as from :func:`datasets.flightlog.read_tracks`. Row order is free.
-    camera : datasets.camera.CameraModel
+        OpenCV convention), as from :func:`vgraph.datasets.flightlog.read_tracks`. Row order is free.
+    camera : vgraph.datasets.camera.CameraModel
     one_sided : {"fallback", "always", "never"}
         When one-sided differences are used (see above).
 
@@ -167,5 +167,5 @@ def flows_from_tracks(tracks, camera, one_sided="fallback"):
 
 
 def log_flows(log):
-    """:func:`flows_from_tracks` of a :class:`datasets.flightlog.FlightLog`."""
+    """:func:`flows_from_tracks` of a :class:`vgraph.datasets.flightlog.FlightLog`."""
     return flows_from_tracks(log.tracks, log.camera)

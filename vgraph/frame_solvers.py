@@ -25,7 +25,7 @@ How each is solved (the minimisers are those of the paper's costs; only the alge
 * **J1** (Eqs. 25-26). Given rates and velocity, each inverse depth enters its two residuals
   linearly; eliminating it exactly (variable projection) leaves per feature the flow component
   perpendicular to the line from the FOE, i.e. the *whitened* Eq. 38 residual
-  (:func:`factors.foe_residual.foe_residual` with ``whiten=True``). J1's minimiser over
+  (:func:`vgraph.factors.foe_residual.foe_residual` with ``whiten=True``). J1's minimiser over
   ``(omega, V, depths)`` is that of the reduced cost over ``(omega, alpha, beta)``, with the depths
   recovered in closed form; it needs no initial depth guess, and since ``V/d`` only appears as a
   ratio, neither the trim speed nor any average depth changes the rates or direction found (the
@@ -66,10 +66,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from factors.foe_residual import foe_residual, translational_flow_estimate
-from factors.frames import (is_rotation, velocity_direction_from_wind_angles,
+from vgraph.factors.foe_residual import foe_residual, translational_flow_estimate
+from vgraph.factors.frames import (is_rotation, velocity_direction_from_wind_angles,
                             wind_angles_from_velocity)
-from factors.flow_model import rotational_flow_matrix
+from vgraph.factors.flow_model import rotational_flow_matrix
 
 from .feature_selection import select_features
 from .flow import FrameFlow
@@ -237,7 +237,7 @@ def j3_cost(flow, omega_cam, mu_F, nu_F):
 def foe_gram(mu, nu, mu_dot, nu_dot, A=None):
     """Gram matrix ``S`` with ``sum_i e_i(omega, t)^2 = kron(t, w)^T S kron(t, w)``.
 
-    ``e_i`` is the homogeneous Eq. 38 residual of :func:`factors.foe_residual.foe_residual` and
+    ``e_i`` is the homogeneous Eq. 38 residual of :func:`vgraph.factors.foe_residual.foe_residual` and
     ``w = (1, -omega)``. Built in one pass over the features; shape (12, 12). ``A`` (N, 2, 3):
     the rotational-flow matrix of the features, if already built.
     """
@@ -355,7 +355,7 @@ def _wind_direction(R_body_paper, scale=1.0):
 def _residual_function(mu, nu, mu_dot, nu_dot, direction, whiten=False, A=None, rows=None):
     """Eq. 38 residuals over ``x = (omega, p1, p2)``, ``t = direction(p)``, and their Jacobian.
 
-    :func:`factors.foe_residual.foe_residual` written out with the rotational-flow matrix ``A``
+    :func:`vgraph.factors.foe_residual.foe_residual` written out with the rotational-flow matrix ``A``
     (N, 2, 3) built once (given, or from ``mu, nu``); unwhitened, the Jacobian is one product
     with ``rows`` (N, 12) of :func:`_foe_rows` (given, or built). The last evaluation with the
     Jacobian is kept: asked again at the same ``x`` (as :func:`_linear_response` does at the
@@ -412,7 +412,7 @@ def _orient_forward(t, R_body_paper):
 def _sign_by_expansion(mu, nu, mu_dot, nu_dot, omega, t, A):
     """Sign ``t`` so translational flow expands away from the FOE (rejects the mirror).
 
-    :func:`factors.foe_residual.expansion` summed, written out with the rotational-flow matrix
+    :func:`vgraph.factors.foe_residual.expansion` summed, written out with the rotational-flow matrix
     ``A`` (N, 2, 3) at hand (test_sign_by_expansion_matches_expansion pins the two together).
     """
     rot = (A.reshape(-1, 3) @ np.asarray(omega, dtype=float)).reshape(-1, 2)
@@ -487,7 +487,7 @@ def _linear_response(residual, x, t, mu, nu, whiten, dt_dp=None):
 
 
 def _wind_angle_jacobian(d):
-    """Jacobian (2, 3) of :func:`factors.frames.wind_angles_from_velocity` at body ``d`` (unit)."""
+    """Jacobian (2, 3) of :func:`vgraph.factors.frames.wind_angles_from_velocity` at body ``d`` (unit)."""
     u, v, w = (float(c) for c in d)
     uw2 = u * u + w * w
     s = math.sqrt(uw2)
@@ -840,7 +840,7 @@ _ROTATION_CHECKED = {}
 
 
 def _is_rotation_cached(R):
-    """:func:`factors.frames.is_rotation`, remembered per matrix (a log has one mount)."""
+    """:func:`vgraph.factors.frames.is_rotation`, remembered per matrix (a log has one mount)."""
     if R.shape != (3, 3):
         return is_rotation(R)
     key = R.tobytes()
@@ -940,7 +940,7 @@ def solve_frame(flow, R_body_paper, method, trim_speed_m_s=None, **options):
     flow : FrameFlow
         The frame's features and flow, paper image axes. Non-finite features are dropped.
     R_body_paper : array, shape (3, 3)
-        Paper camera axes in body axes (``factors.frames.body_from_paper(R_body_camera)``).
+        Paper camera axes in body axes (``vgraph.factors.frames.body_from_paper(R_body_camera)``).
     method : {"j1", "j2", "j3"}
     trim_speed_m_s : float, optional
         The assumed ``|V|`` of J1 and J2 (Eq. 35), m/s; unused by J3.
@@ -978,7 +978,7 @@ def solve_log(flows, camera, method, max_features=None, progress=False, **option
     Parameters
     ----------
     flows : iterable of FrameFlow
-    camera : datasets.camera.CameraModel
+    camera : vgraph.datasets.camera.CameraModel
         Supplies ``R_body_paper`` and ``trim_speed_m_s``.
     method : {"j1", "j2", "j3"}
     max_features : int, "all" or None

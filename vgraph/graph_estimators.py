@@ -4,7 +4,7 @@ Two stages, as the paper's Method 3, each a chain over the frames:
 
 1. **Rates.** Per frame ``k`` a ``Vector3`` key ``W(k)`` (body rates p, q, r, rad/s) and a
    ``Unit3`` key ``T(k)`` (translation direction, the paper's camera axes). Every selected feature
-   gives an Eq. 38 factor over both (:mod:`factors.gtsam_factors`). Rates are chained by a random
+   gives an Eq. 38 factor over both (:mod:`vgraph.factors.gtsam_factors`). Rates are chained by a random
    walk ``W(k+1) - W(k) ~ N(0, rate_psd * dt)`` with ``rate_psd`` the angular-acceleration
    spectral density, rad^2/s^3; directions by ``T(k) -> T(k+1) ~ N(0, direction_psd * dt)`` (its
    own density: it also sets how far the direction may be traded against the rates where
@@ -60,9 +60,9 @@ import numpy as np
 from gtsam.symbol_shorthand import A, T, W
 from tqdm import tqdm
 
-from factors import gtsam_factors as gf
-from factors.foe_residual import expansion, foe_residual, translational_flow_estimate
-from factors.frames import velocity_direction_from_wind_angles, wind_angles_from_velocity
+from vgraph.factors import gtsam_factors as gf
+from vgraph.factors.foe_residual import expansion, foe_residual, translational_flow_estimate
+from vgraph.factors.frames import velocity_direction_from_wind_angles, wind_angles_from_velocity
 from vgraph.feature_selection import select_features
 from vgraph.flow import FrameFlow
 from vgraph.frame_solvers import MAX_WIND_SIGMA_RAD, solve_j3_rates
@@ -347,7 +347,7 @@ def _validate(flows, camera):
         raise TypeError("flows must be a sequence of vgraph.flow.FrameFlow")
     for name in ("fx", "fy", "R_body_paper"):
         if not hasattr(camera, name):
-            raise TypeError(f"camera must be a datasets.camera.CameraModel (no {name!r})")
+            raise TypeError(f"camera must be a vgraph.datasets.camera.CameraModel (no {name!r})")
     t = np.array([f.t_s for f in flows], dtype=float)
     if not np.all(np.isfinite(t)):
         raise ValueError("flow times t_s must be finite")
@@ -772,7 +772,7 @@ class _StageTwo:
 
         The rates' error is common to all of a frame's features (their per-feature sigmas only
         count its share of each residual, as if independent): it shifts the frame's flow-line
-        fit by ``G d`` (:func:`factors.gtsam_factors.wind_angle_rate_sensitivity`), hence
+        fit by ``G d`` (:func:`vgraph.factors.gtsam_factors.wind_angle_rate_sensitivity`), hence
         ``G C_omega G^T``. Stage one's errors are correlated over neighbouring frames (its
         random walk), so the angle walk does not average them away: the term is added to the
         graph's marginal as it stands. Zero for frames without features or covariance.
@@ -879,7 +879,7 @@ class _GraphEstimator:
         ----------
         flows : sequence of FrameFlow
             One per frame, times strictly increasing.
-        camera : datasets.camera.CameraModel
+        camera : vgraph.datasets.camera.CameraModel
             Focal length (for the noise) and mount.
         progress : bool
             Progress bar on stderr.

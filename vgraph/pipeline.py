@@ -32,7 +32,7 @@ def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_f
     Parameters
     ----------
     flows : list of FrameFlow
-    camera : datasets.camera.CameraModel
+    camera : vgraph.datasets.camera.CameraModel
     method : {"j1", "j2", "j3"}
         The paper's cost. The factor-graph modes are built on J3.
     mode : {"frame", "smoother", "isam2", "fixed-lag"}
@@ -64,7 +64,7 @@ def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_f
 
 
 def estimate_log(log, **kwargs):
-    """Estimate every frame of a :class:`datasets.flightlog.FlightLog`.
+    """Estimate every frame of a :class:`vgraph.datasets.flightlog.FlightLog`.
 
     Keyword arguments as :func:`estimate_flows`.
     """

@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-#: Columns of the tracks table (as ``datasets.flightlog`` reads and writes them).
+#: Columns of the tracks table (as ``vgraph.datasets.flightlog`` reads and writes them).
 TRACK_COLUMNS = ("frame", "t_s", "track_id", "x_px", "y_px")
 #: Name an existing exact ``tracks.csv`` is moved to before image tracks replace it.
 EXACT_TRACKS_FILE = "tracks_exact.csv"
@@ -337,7 +337,7 @@ def track_log(log_dir, max_features=300, progress=False, **options):
     -------
     tracks : table, as written
     """
-    from datasets.flightlog import LogFormatError, read_frames, write_tracks
+    from vgraph.datasets.flightlog import LogFormatError, read_frames, write_tracks
 
     log_dir = Path(log_dir)
     frames = read_frames(log_dir / "frames.csv")

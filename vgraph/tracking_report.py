@@ -1,7 +1,7 @@
 """How well image tracking serves the estimators: a simulated flight rendered, tracked, compared.
 
-A scenario is flown and its city built (:func:`datasets.simulate.simulate_scene`), the flight is
-rendered to a log's ``frames/`` (:func:`datasets.render.render_frames`) and tracked with KLT
+A scenario is flown and its city built (:func:`vgraph.datasets.simulate.simulate_scene`), the flight is
+rendered to a log's ``frames/`` (:func:`vgraph.datasets.render.render_frames`) and tracked with KLT
 (:func:`vgraph.tracker.track_log`, which keeps the simulator's exact tracks aside in
 ``tracks_exact.csv``). The report then gives
 
@@ -9,7 +9,7 @@ rendered to a log's ``frames/`` (:func:`datasets.render.render_frames`) and trac
 * the *track error*: how far a track drifts from the world point it started on. The point is
   where the exact ray through the track's first sub-pixel position meets the renderer's world
   (ground, boxes; or the clutter blob it started on), the renderer's
-  :meth:`~datasets.render.CityRenderer.cast` of that frame flags starts on an edge and decides
+  :meth:`~vgraph.datasets.render.CityRenderer.cast` of that frame flags starts on an edge and decides
   clutter visibility, and the point is projected with the true pose in every later frame of
   the track;
 * every estimator's errors on the tracked features beside those on the exact (noise-free)
@@ -55,13 +55,13 @@ class TrackedFlight:
 
     Attributes
     ----------
-    scenario : datasets.scenario.Scenario
-    city : datasets.city.City
+    scenario : vgraph.datasets.scenario.Scenario
+    city : vgraph.datasets.city.City
     truth : table
         One row per rendered frame (the first ``seconds`` of the flight).
-    exact : datasets.flightlog.FlightLog
+    exact : vgraph.datasets.flightlog.FlightLog
         The simulator's noise-free tracks of the same frames.
-    tracked : datasets.flightlog.FlightLog
+    tracked : vgraph.datasets.flightlog.FlightLog
         KLT tracks from the rendered images (read back from ``out_dir``).
     out_dir : Path
         Log directory: ``camera.yaml``, ``truth.csv``, ``frames.csv``, ``frames/``, ``tracks.csv``
@@ -87,7 +87,7 @@ def first_seconds(truth, obs, seconds):
     truth : table
         One row per frame.
     obs : table
-        ``frame`` indexes truth rows (as from :func:`datasets.observe.observe_flight`).
+        ``frame`` indexes truth rows (as from :func:`vgraph.datasets.observe.observe_flight`).
     seconds : float or None
         Flight time kept from the first frame, s; None keeps everything.
 
@@ -125,16 +125,16 @@ def simulate_tracked_flight(scenario, out_dir, max_features=300, seconds=None, p
     progress : bool
         Stage messages and progress bars on stderr.
     render_options, tracker_options : dict, optional
-        Passed to :class:`datasets.render.CityRenderer` and :class:`vgraph.tracker.FeatureTracker`.
+        Passed to :class:`vgraph.datasets.render.CityRenderer` and :class:`vgraph.tracker.FeatureTracker`.
 
     Returns
     -------
     TrackedFlight
     """
-    from datasets.flightlog import read_log, write_log
-    from datasets.render import render_frames
-    from datasets.scenario import Scenario, load_scenario
-    from datasets.simulate import log_from_scene, simulate_scene
+    from vgraph.datasets.flightlog import read_log, write_log
+    from vgraph.datasets.render import render_frames
+    from vgraph.datasets.scenario import Scenario, load_scenario
+    from vgraph.datasets.simulate import log_from_scene, simulate_scene
     from vgraph.tracker import track_log
 
     if int(max_features) != max_features or max_features < 1:
@@ -220,7 +220,7 @@ def camera_poses(truth, camera, rows):
     R_ned_cam : array, shape (N, 3, 3)
         Columns: OpenCV camera axes in NED.
     """
-    from datasets.flight import rotation_ned_from_body
+    from vgraph.datasets.flight import rotation_ned_from_body
 
     R = rotation_ned_from_body(np.asarray(truth["phi_rad"])[rows],
                                np.asarray(truth["theta_rad"])[rows],
@@ -287,7 +287,7 @@ def track_world_points(tracks, camera, city, truth, renderer=None):
     world (ground and boxes, nearest hit), so a track that started on a surface point gets that
     point exactly. A track starting within :data:`CLUTTER_MATCH_PX` of a visible clutter blob's
     centre is on that clutter point; one starting on empty sky has no point. The renderer's
-    :meth:`~datasets.render.CityRenderer.cast` of the first frame decides clutter visibility
+    :meth:`~vgraph.datasets.render.CityRenderer.cast` of the first frame decides clutter visibility
     (as the renderer does) and flags ``edge`` starts: the pixel's centre shows another surface
     than the sub-pixel ray (building outlines, grazing faces), where "the point a track started
     on" is ambiguous by a pixel.
@@ -295,9 +295,9 @@ def track_world_points(tracks, camera, city, truth, renderer=None):
     Parameters
     ----------
     tracks : table
-        ``t_s, track_id, x_px, y_px`` (as from :func:`datasets.flightlog.read_tracks`).
+        ``t_s, track_id, x_px, y_px`` (as from :func:`vgraph.datasets.flightlog.read_tracks`).
     camera : CameraModel
-    city : datasets.city.City
+    city : vgraph.datasets.city.City
     truth : table
         The flight's truth (``t_s``, Euler angles, NED position), one row per frame.
     renderer : CityRenderer, optional
@@ -310,7 +310,7 @@ def track_world_points(tracks, camera, city, truth, renderer=None):
         ``kind`` (int: ``m >= 0`` building, :data:`GROUND`, :data:`CLUTTER`, :data:`SKY`),
         ``edge`` (bool).
     """
-    from datasets.render import CityRenderer
+    from vgraph.datasets.render import CityRenderer
 
     if renderer is None:
         renderer = CityRenderer(camera, city)
