@@ -46,6 +46,7 @@ from vgraph.factors import frames
 from vgraph.factors import gtsam_factors as gf
 from vgraph import graph_estimators as ge
 from vgraph.flow import FrameFlow
+from vgraph.results import Status
 
 FPS = 30.0
 SPEED_M_S = 150.0
@@ -360,7 +361,7 @@ def _flight_line(tag, columns, truth, cpu, j3_ok=None):
     if j3_ok is not None:
         at = flight_scores(columns, truth, j3_ok)[0]
         line += f" (@J3 {at[3]:5.2f} {at[4]:5.2f})"
-    flagged = int(np.sum(np.asarray(columns["status"]) == "no_parallax"))
+    flagged = int(np.sum(np.asarray(columns["status"]) == Status.NO_PARALLAX))
     return (line + f"  err/sigma {' '.join(f'{x:5.2f}' for x in nerr)}  no_parallax {flagged:3d}"
             f"  {cpu:5.1f} s")
 
@@ -376,7 +377,7 @@ def flights(args):
             t0 = time.perf_counter()
             j3 = estimates_to_columns(solve_log(flows, cam, "j3"))
             cpu = time.perf_counter() - t0
-            ok = j3["status"] == "ok"
+            ok = j3["status"] == Status.OK
             print(_flight_line(f"{name} {noise} px  per-frame J3", j3, truth, cpu, ok))
             runs = [("smoother", ge.SmootherEstimator()),
                     (f"fixed-lag {args.lag:g} s", ge.FixedLagEstimator(lag_s=args.lag))]

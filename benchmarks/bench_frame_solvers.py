@@ -31,6 +31,7 @@ from vgraph.factors import flow_model as fm  # noqa: E402
 from vgraph.factors import frames  # noqa: E402
 from vgraph import frame_solvers as fs  # noqa: E402
 from vgraph.flow import FrameFlow  # noqa: E402
+from vgraph.results import Status  # noqa: E402
 
 SPEED = 150.0
 
@@ -119,8 +120,8 @@ def paper_log(methods, budgets):
                     est.append(fs.solve_frame(f, R, method, trim, max_features=budget))
                     times.append(time.perf_counter() - t0)
                 t = np.array([e.t_s for e in est])
-                ok = np.array([e.status == "ok" for e in est])
-                flagged = sum(e.status == "no_parallax" for e in est)
+                ok = np.array([e.status == Status.OK for e in est])
+                flagged = sum(e.status == Status.NO_PARALLAX for e in est)
 
                 def rms(x, col, use):
                     err = np.array(x)[use] - np.interp(t[use], tr["t_s"], tr[col])

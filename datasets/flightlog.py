@@ -16,7 +16,7 @@ A log directory holds
     the image's path relative to the log directory (``frames/000000.png``, ...).
 ``estimates.csv`` (written by estimators)
     ``t_s``, the five estimates, optional ``sigma_*`` columns (see
-    :data:`vgraph.results.ESTIMATE_COLUMNS`), optional ``n_features``, and ``status`` (a word:
+    :data:`ESTIMATE_FILE_COLUMNS`), optional ``n_features``, and ``status`` (a word:
     ``ok``, or why the frame has no estimate). Estimates may be empty, NaN or inf when status is
     not ok; ``sigma_*`` may be empty or NaN in any frame.
 
@@ -39,6 +39,7 @@ import yaml
 
 from vgraph.datasets.camera import CameraModel
 from vgraph.factors import frames
+from vgraph.datasets.status import Status
 
 CAMERA_FILE = "camera.yaml"
 TRACKS_FILE = "tracks.csv"
@@ -361,7 +362,7 @@ def _validate_estimates(where, cols):
     for i, s in enumerate(status):
         if not _STATUS_WORD.match(s):
             raise LogFormatError(f"{where(i)}: status {s!r} is not a word")
-    ok = status == "ok"
+    ok = status == Status.OK
     out = {"t_s": np.asarray(cols["t_s"], dtype=float)}
     _check_finite(where, "t_s", out["t_s"])
     _check_increasing(where, "t_s", out["t_s"])

@@ -9,6 +9,7 @@ from vgraph.factors import frames
 from vgraph import graph_estimators as ge
 from vgraph.flow import FrameFlow
 from vgraph.frame_solvers import solve_j3_rates
+from vgraph.results import Status
 
 FPS = 30.0
 
@@ -176,7 +177,7 @@ def test_frames_with_too_few_features_keep_the_chain(mode):
     flows[14].mu_dot[:5] = np.nan  # unusable features are dropped
     est = ESTIMATORS[mode]().estimate(flows, cam)
     status = [e.status for e in est]
-    assert status[10:13] == [ge.STATUS_PRIOR_ONLY] * 3 and status.count("ok") == 27
+    assert status[10:13] == [Status.PRIOR_ONLY] * 3 and status.count("ok") == 27
     assert [est[k].n_features for k in (10, 13, 14)] == [0, 20, 35]
     w, a, _ = _arrays(est)
     assert np.all(np.isfinite(w)) and np.all(np.isfinite(a))
@@ -258,12 +259,12 @@ def test_frames_without_parallax_are_flagged(mode):
     est = ESTIMATORS[mode](pixel_noise_px=0.5).estimate(flows, cam)
     status = np.array([e.status for e in est])
     w, a, b = _arrays(est)
-    assert np.all(status[10:20] == ge.STATUS_NO_PARALLAX)
+    assert np.all(status[10:20] == Status.NO_PARALLAX)
     assert np.all(np.isnan(a[10:20]) & np.isnan(b[10:20]))
     assert np.all(status[:8] == "ok") and np.all(status[22:] == "ok")
     assert np.all(np.isfinite(a[:8])) and np.all(np.isfinite(w))
     tiny = ESTIMATORS[mode](pixel_noise_px=0.5, max_wind_sigma_rad=1e-6).estimate(flows, cam)
-    assert all(e.status == ge.STATUS_NO_PARALLAX and np.isnan(e.alpha) for e in tiny)
+    assert all(e.status == Status.NO_PARALLAX and np.isnan(e.alpha) for e in tiny)
 
 
 def test_wind_angle_sigmas_include_the_rate_uncertainty():

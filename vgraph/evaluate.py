@@ -8,7 +8,7 @@ whose estimate of it is finite and whose status carries values
 """
 import numpy as np
 
-from vgraph.results import STATUSES_WITH_VALUES
+from vgraph.results import STATUSES_WITH_VALUES, Status
 
 #: Quantity -> (estimate/truth column, SI unit, display unit, display factor).
 QUANTITIES = {
@@ -79,8 +79,8 @@ def evaluate(estimates, truth, time_tolerance_s=1e-9):
         status = np.array([str(s) for s in np.asarray(estimates["status"]).tolist()],
                           dtype=object)
     else:
-        status = np.full(n, "ok", dtype=object)
-    ok = status == "ok"
+        status = np.full(n, Status.OK.value, dtype=object)
+    ok = status == Status.OK
     with_values = np.isin(status, STATUSES_WITH_VALUES)
     skipped = {}
     for s in status[~ok]:

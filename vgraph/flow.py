@@ -3,6 +3,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vgraph.datasets.flightlog import TRACK_COLUMNS
 from vgraph.factors import frames
 
 
@@ -41,9 +42,6 @@ class FrameFlow:
         """The same frame restricted to features ``index`` (mask or integer array)."""
         return FrameFlow(self.frame, self.t_s, self.track_id[index], self.mu[index],
                          self.nu[index], self.mu_dot[index], self.nu_dot[index])
-
-
-_TRACK_COLUMNS = ("frame", "t_s", "track_id", "x_px", "y_px")
 
 
 #: Below this many central differences in a frame, its one-sided ones are used too (five
@@ -87,7 +85,7 @@ def flows_from_tracks(tracks, camera, one_sided="fallback"):
     """
     if one_sided not in ("fallback", "always", "never"):
         raise ValueError(f"one_sided must be 'fallback', 'always' or 'never', got {one_sided!r}")
-    missing = [c for c in _TRACK_COLUMNS if c not in tracks]
+    missing = [c for c in TRACK_COLUMNS if c not in tracks]
     if missing:
         raise ValueError(f"tracks lack column(s) {', '.join(missing)}")
     frame = np.asarray(tracks["frame"]).astype(np.int64)

@@ -75,7 +75,7 @@ from .feature_selection import select_features
 from .flow import FrameFlow
 from .least_squares import levenberg_marquardt, levenberg_marquardt_normal, solve_small
 from .parallax import fit_foe, foe_sensitivity, symmetric_eig2, tangent_basis
-from .results import FrameEstimate
+from .results import FrameEstimate, Status
 
 METHODS = ("j1", "j2", "j3")
 #: Five unknowns (three rates, two direction parameters): at least five features.
@@ -669,7 +669,7 @@ def _j3(flow, A=None, **options):
     omega = res.x[:3]
     h = np.array([res.x[3], res.x[4], 1.0])
     t = _sign_by_expansion(mu, nu, md, nd, omega, h / math.sqrt(h @ h), A)
-    sol = FrameSolution("j3", "ok" if res.converged else "not_converged", len(mu),
+    sol = FrameSolution("j3", Status.OK if res.converged else Status.NOT_CONVERGED, len(mu),
                         omega_cam=omega, t_solver=t, cost=res.cost, converged=res.converged,
                         n_iter=res.n_iter)
     sol._response = _linear_response(residual, res.x, h, mu, nu, whiten=False,
@@ -716,7 +716,7 @@ def _j2(flow, A, R_body_paper, trim_speed, **options):
     res = levenberg_marquardt(residual, x0, **_lm_options(options))
     omega = res.x[:3]
     t = _orient_forward(direction(res.x[3:], False)[0] / trim_speed, R_body_paper)
-    sol = FrameSolution("j2", "ok" if res.converged else "not_converged", len(mu),
+    sol = FrameSolution("j2", Status.OK if res.converged else Status.NOT_CONVERGED, len(mu),
                         omega_cam=omega, t_solver=t, t_cam=t, cost=res.cost,
                         converged=res.converged, n_iter=res.n_iter)
     sol._response = _linear_response(residual, res.x, direction(res.x[3:], False)[0], mu, nu,
@@ -799,7 +799,7 @@ def _j1(flow, A, R_body_paper, trim_speed, **options):
     g1, g2 = mu * V[2] - V[0], nu * V[2] - V[1]
     with np.errstate(divide="ignore", invalid="ignore"):
         rho = (g1 * a + g2 * b) / (g1 * g1 + g2 * g2)
-    sol = FrameSolution("j1", "ok" if res.converged else "not_converged", len(mu),
+    sol = FrameSolution("j1", Status.OK if res.converged else Status.NOT_CONVERGED, len(mu),
                         omega_cam=omega, t_solver=t, cost=res.cost, converged=res.converged,
                         n_iter=res.n_iter, inv_depth=rho)
     sol._response = _linear_response(residual, res.x, direction(res.x[3:], False)[0], mu, nu,
@@ -885,12 +885,12 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
                                            rng_seed=options.get("rng_seed", 0)))
     n = len(flow)
     if method in ("j1", "j2") and trim_speed_m_s is None:
-        return FrameSolution(method, "no_trim_speed", n)
+        return FrameSolution(method, Status.NO_TRIM_SPEED, n)
     if n < MIN_FEATURES:
-        return FrameSolution(method, "too_few_features", n)
+        return FrameSolution(method, Status.TOO_FEW_FEATURES, n)
     mu, nu, md, nd = _arrays(flow)
     if _collinear(mu, nu):
-        return FrameSolution(method, "collinear_features", n)
+        return FrameSolution(method, Status.COLLINEAR_FEATURES, n)
     A = rotational_flow_matrix(mu, nu)
     if method == "j3":
         sol = _j3(flow, A, **options)
@@ -899,7 +899,7 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
     else:
         sol = _j1(flow, A, R, float(trim_speed_m_s), **options)
     if not np.isfinite(sol.omega_cam).all():
-        sol.status = "not_converged"
+        sol.status = Status.NOT_CONVERGED
         return sol
     sol.omega_body = R @ sol.omega_cam
     min_parallax = options.get("min_parallax", 1e-6)
@@ -911,7 +911,7 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
                           weight=options.get("weight", "parallax2"), min_parallax=min_parallax)
         sol.foe_info = info
         sol.t_cam = t
-        placed = info["status"] == "ok"
+        placed = info["status"] == Status.OK
     else:
         placed = bool(np.max(np.hypot(mu_T, nu_T)) > min_parallax)
         if not placed:
@@ -926,7 +926,7 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, **optio
     if placed and not (R @ sol.t_cam)[0] > 0:
         placed = False
     if not placed:
-        sol.status = "no_parallax" if sol.status == "ok" else sol.status
+        sol.status = Status.NO_PARALLAX if sol.status == Status.OK else sol.status
         return sol
     sol.alpha, sol.beta = (float(x) for x in wind_angles_from_velocity(R @ sol.t_cam))
     return sol

@@ -67,13 +67,8 @@ from vgraph.feature_selection import select_features
 from vgraph.flow import FrameFlow
 from vgraph.frame_solvers import MAX_WIND_SIGMA_RAD, solve_j3_rates
 from vgraph.parallax import fit_foe
-from vgraph.results import FrameEstimate
+from vgraph.results import FrameEstimate, Status
 
-#: Status of frames whose estimate comes from the smoothness priors only.
-STATUS_PRIOR_ONLY = "prior_only"
-#: Status of frames whose alpha or beta sigma exceeds ``GraphParameters.max_wind_sigma_rad``
-#: (rates kept, angles NaN), as the per-frame solver's.
-STATUS_NO_PARALLAX = "no_parallax"
 LAYOUTS = ("frame", "feature")
 #: A frame's initial guess is refined alone when the median robust loss of its features exceeds
 #: this (about 0.23 at the optimum; 2 means half the residuals beyond 2 sigma). A median, so
@@ -613,7 +608,7 @@ def _wind_features(frame, setup, omega_body):
     t_fit, info = fit_foe(f.mu, f.nu, mu_T, nu_T, keep=min(keep, len(f)),
                           weight="inverse_variance")
     order = info["index"]
-    if info["status"] != "ok":
+    if info["status"] != Status.OK:
         t_fit = None
     if len(order) == 0:
         order = np.argsort(-np.hypot(mu_T, nu_T), kind="stable")[:keep]
@@ -818,11 +813,11 @@ def _estimate(frame, omega, sig_omega, angles, sig_angles, params, parallax=True
     their sigmas kept) where the frame had too few parallax features for stage two
     (``parallax`` False: its angles would be the walk's alone) or alpha's or beta's sigma
     exceeds ``params.max_wind_sigma_rad``."""
-    status = "ok" if frame.ok else STATUS_PRIOR_ONLY
+    status = Status.OK if frame.ok else Status.PRIOR_ONLY
     alpha, beta = float(angles[0]), float(angles[1])
-    if status == "ok" and (not parallax  # NaN sigma: unknown, kept
+    if status == Status.OK and (not parallax  # NaN sigma: unknown, kept
                            or np.max(sig_angles) > params.max_wind_sigma_rad):
-        status, alpha, beta = STATUS_NO_PARALLAX, np.nan, np.nan
+        status, alpha, beta = Status.NO_PARALLAX, np.nan, np.nan
     return FrameEstimate(t_s=frame.t_s, omega=np.asarray(omega, float).copy(),
                          alpha=alpha, beta=beta,
                          sigma_omega=np.asarray(sig_omega, float).copy(),

@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from .least_squares import eigh_small, solve_small
+from vgraph.datasets.status import Status
 
 #: Below this ``|t3|`` (unit ``t``) the FOE-plane solve is replaced by the homogeneous one.
 PLANE_MIN_T3 = 0.05
@@ -163,14 +164,14 @@ def fit_foe(mu, nu, mu_T, nu_T, keep=0.25, weight="parallax2", min_parallax=1e-6
         t = -t
     res = lines @ t
     foe = (t[0] / t[2], t[1] / t[2]) if t[2] != 0.0 else (np.inf, np.inf)
-    info = {"status": "ok", "index": index, "weights": w, "form": form, "foe": foe,
+    info = {"status": Status.OK, "index": index, "weights": w, "form": form, "foe": foe,
             "cost": float((w * res * res).sum())}
     return t, info
 
 
 def _no_parallax():
     """:func:`fit_foe`'s answer when the FOE is not placed."""
-    return np.full(3, np.nan), {"status": "no_parallax", "index": np.zeros(0, dtype=int),
+    return np.full(3, np.nan), {"status": Status.NO_PARALLAX, "index": np.zeros(0, dtype=int),
                                 "weights": np.zeros(0), "form": "none",
                                 "foe": (np.nan, np.nan), "cost": np.nan}
 

@@ -3,14 +3,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: Statuses whose finite values are estimates: ``no_parallax`` frames keep their rates and
-#: ``prior_only`` frames (the factor graph across a gap) their smoothed values.
-STATUSES_WITH_VALUES = ("ok", "no_parallax", "prior_only")
+from vgraph.datasets.status import STATUSES_WITH_VALUES, Status  # noqa: F401 (re-exported)
 
-#: Column order of ``estimates.csv``.
-ESTIMATE_COLUMNS = ("t_s", "p_rad_s", "q_rad_s", "r_rad_s", "alpha_rad", "beta_rad",
-                    "sigma_p_rad_s", "sigma_q_rad_s", "sigma_r_rad_s", "sigma_alpha_rad",
-                    "sigma_beta_rad", "n_features", "status")
+
 
 
 @dataclass
@@ -31,8 +26,8 @@ class FrameEstimate:
         Standard deviations of alpha and beta, rad; NaN where the method gives none.
     n_features : int
         Features used.
-    status : str
-        ``ok``, or a word saying why the frame has no estimate (e.g. ``too_few_features``).
+    status : Status
+        ``ok``, or why the frame has no estimate (e.g. ``too_few_features``).
     """
 
     t_s: float
@@ -43,11 +38,12 @@ class FrameEstimate:
     sigma_alpha: float = np.nan
     sigma_beta: float = np.nan
     n_features: int = 0
-    status: str = "ok"
+    status: Status = Status.OK
 
 
 def estimates_to_columns(estimates):
-    """Column arrays (keys :data:`ESTIMATE_COLUMNS`) from a list of :class:`FrameEstimate`."""
+    """Column arrays (keys :data:`vgraph.datasets.flightlog.ESTIMATE_FILE_COLUMNS`) from a
+    list of :class:`FrameEstimate`."""
     e = list(estimates)
     omega = np.array([x.omega for x in e], dtype=float).reshape(-1, 3)
     sig = np.array([x.sigma_omega for x in e], dtype=float).reshape(-1, 3)

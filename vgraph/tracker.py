@@ -25,8 +25,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-#: Columns of the tracks table (as ``vgraph.datasets.flightlog`` reads and writes them).
-TRACK_COLUMNS = ("frame", "t_s", "track_id", "x_px", "y_px")
+from vgraph.datasets.flightlog import TRACK_COLUMNS
+
 #: Name an existing exact ``tracks.csv`` is moved to before image tracks replace it.
 EXACT_TRACKS_FILE = "tracks_exact.csv"
 #: Record of the tracks.csv this module wrote (its digest and the parameters used).
@@ -300,8 +300,8 @@ def track_frames(frames, times, max_features=300, progress=False, min_length=2, 
         frame, track_id, xy = frame[keep], track_id[keep], xy[keep]
     order = np.lexsort((track_id, frame))
     frame, track_id, xy = frame[order], track_id[order], xy[order]
-    return {"frame": frame, "t_s": times[frame], "track_id": track_id,
-            "x_px": xy[:, 0].astype(float), "y_px": xy[:, 1].astype(float)}
+    return dict(zip(TRACK_COLUMNS, (frame, times[frame], track_id, xy[:, 0].astype(float),
+                                    xy[:, 1].astype(float))))
 
 
 def _digest(path):
