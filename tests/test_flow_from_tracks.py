@@ -182,3 +182,21 @@ def test_one_sided_differences_only_where_central_ones_are_too_few():
     assert len(by_rule["never"][0]) == 0 and len(by_rule["never"][1]) == 6
     with pytest.raises(ValueError, match="one_sided must be"):
         flows_from_tracks(tracks, cam, one_sided="sometimes")
+
+
+def test_frame_flow_validates_shapes_at_construction():
+    with pytest.raises(ValueError, match="1-D arrays of one length"):
+        FrameFlow(0, 0.0, np.arange(3), np.zeros(3), np.zeros(2), np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="1-D arrays of one length"):
+        FrameFlow(0, 0.0, np.arange(4), *(np.zeros((2, 2)),) * 4)
+
+
+def test_frame_flow_finite_drops_non_finite_features():
+    rng = np.random.default_rng(0)
+    mu, nu, md, nd = rng.normal(size=(4, 6))
+    md[1], nu[4] = np.nan, np.inf
+    flow = FrameFlow(3, 0.1, [10, 11, 12, 13, 14, 15], mu, nu, md, nd)
+    clean = flow.finite()
+    assert list(clean.track_id) == [10, 12, 13, 15]
+    assert np.array_equal(clean.mu, mu[[0, 2, 3, 5]]) and clean.frame == 3
+    assert clean.finite() is clean

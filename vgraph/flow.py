@@ -35,8 +35,26 @@ class FrameFlow:
     mu_dot: np.ndarray
     nu_dot: np.ndarray
 
+    def __post_init__(self):
+        # Validated once, here: every consumer may take the arrays as they are.
+        self.frame = int(self.frame)
+        self.t_s = float(self.t_s)
+        self.track_id = np.asarray(self.track_id, dtype=np.int64)
+        for name in ("mu", "nu", "mu_dot", "nu_dot"):
+            setattr(self, name, np.asarray(getattr(self, name), dtype=float))
+        shapes = {a.shape for a in (self.track_id, self.mu, self.nu, self.mu_dot, self.nu_dot)}
+        if len(shapes) != 1 or self.mu.ndim != 1:
+            raise ValueError("FrameFlow.track_id, mu, nu, mu_dot, nu_dot must be 1-D arrays of "
+                             f"one length, got shapes {sorted(shapes)}")
+
     def __len__(self):
         return len(self.mu)
+
+    def finite(self):
+        """The frame without features that have a non-finite position or flow (itself if none)."""
+        ok = (np.isfinite(self.mu) & np.isfinite(self.nu) & np.isfinite(self.mu_dot)
+              & np.isfinite(self.nu_dot))
+        return self if ok.all() else self.subset(np.flatnonzero(ok))
 
     def subset(self, index):
         """The same frame restricted to features ``index`` (mask or integer array)."""
