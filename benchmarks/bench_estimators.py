@@ -11,7 +11,7 @@ Prints medians from one run:
   ``--long-frames`` log (ratio);
 * the default ``smoother`` over ``--large-frames`` frames with ``--large-features`` features each.
 
-``--study`` adds the accuracy figures behind :class:`vgraph.graph_estimators.GraphParameters`'s
+``--study`` adds the accuracy figures behind :class:`vgraph.graph.GraphParameters`'s
 defaults (whitened vs raw residual, robust kernel on clean and outlier data, rate and wind-angle
 spectral densities, ``max_features``), on an F-16-like manoeuvre: rates up to 1.5 rad/s that
 change within 0.5 s, uniform +-0.5 px pixel noise as in the paper.
@@ -44,8 +44,8 @@ from vgraph.datasets.camera import CameraModel
 from vgraph.factors import flow_model as fm
 from vgraph.factors import frames
 from vgraph.factors import gtsam_factors as gf
-from vgraph import graph_estimators as ge
 from vgraph.flow import FrameFlow
+from vgraph.graph import FixedLagEstimator, IncrementalEstimator, SmootherEstimator
 from vgraph.results import Status
 
 FPS = 30.0
@@ -217,27 +217,18 @@ def j3_time(flows, camera):
     return float(np.median(times))
 
 
-class _TimedFixedLag(ge.FixedLagEstimator):
-    """Fixed-lag estimator that records the wall time of every frame (progress hook)."""
+def timed_frames(estimator, flows, camera):
+    """(estimates, wall seconds of each frame) of ``estimator``, timed by its progress callback
+    (the fixed-lag smoother reports once per frame)."""
+    times, last = [], [0.0]
 
-    def estimate(self, flows, camera, progress=False):
-        self.frame_times = []
-        last = [time.perf_counter()]
+    def tick(stage, done, total):
+        now = time.perf_counter()
+        if done:
+            times.append(now - last[0])
+        last[0] = now
 
-        def tick(iterable, *args, **kwargs):
-            for item in iterable:
-                yield item
-                now = time.perf_counter()
-                self.frame_times.append(now - last[0])
-                last[0] = now
-
-        original = ge._progress
-        ge._progress = tick
-        try:
-            last[0] = time.perf_counter()
-            return super().estimate(flows, camera, progress)
-        finally:
-            ge._progress = original
+    return estimator.estimate(flows, camera, progress=tick), times
 
 
 def speed(args):
@@ -252,21 +243,20 @@ def speed(args):
     for layout, n in (("frame", args.frames), ("feature", min(args.frames,
                                                               args.feature_layout_frames))):
         t0 = time.perf_counter()
-        est = ge.SmootherEstimator(layout=layout).estimate(flows[:n], cam)
+        est = SmootherEstimator(layout=layout).estimate(flows[:n], cam)
         el = time.perf_counter() - t0
         print(f"smoother, layout {layout}: {n} frames x {args.features} features: "
               f"{el:.2f} s total; {_fmt(errors(est, {k: v[:n] for k, v in truth.items()}))}")
     t0 = time.perf_counter()
-    est = ge.IncrementalEstimator().estimate(flows, cam)
+    est = IncrementalEstimator().estimate(flows, cam)
     print(f"isam2: {args.frames} frames x {args.features} features: "
           f"{time.perf_counter() - t0:.2f} s total; {_fmt(errors(est, truth))}")
-    fl = _TimedFixedLag(lag_s=args.lag)
-    est = fl.estimate(flows, cam)
+    fl = FixedLagEstimator(lag_s=args.lag)
+    est, times = timed_frames(fl, flows, cam)
     print(f"fixed-lag ({args.lag} s), {args.frames} frames x {args.features} features: "
-          f"{np.median(fl.frame_times) * 1e3:.2f} ms/frame median; {_fmt(errors(est, truth))}")
+          f"{np.median(times) * 1e3:.2f} ms/frame median; {_fmt(errors(est, truth))}")
     long_flows, _ = make_flows(args.long_frames, args.features, cam, seed=2)
-    fl.estimate(long_flows, cam)
-    ft = np.array(fl.frame_times)
+    ft = np.array(timed_frames(fl, long_flows, cam)[1])
     n = min(600, len(ft) // 2)
     early, late = np.median(ft[:n]) * 1e3, np.median(ft[-n:]) * 1e3
     print(f"fixed-lag, {args.long_frames}-frame log: frames 0-{n} {early:.2f} ms/frame, frames "
@@ -274,7 +264,7 @@ def speed(args):
           f"{late / early:.2f}); slowest frame {ft.max() * 1e3:.1f} ms")
     big, truth_big = make_flows(args.large_frames, args.large_features, cam, seed=3)
     t0 = time.perf_counter()
-    est = ge.SmootherEstimator().estimate(big, cam)
+    est = SmootherEstimator().estimate(big, cam)
     print(f"default smoother, {args.large_frames} frames x {args.large_features} features: "
           f"{time.perf_counter() - t0:.2f} s total; {_fmt(errors(est, truth_big))}")
 
@@ -297,9 +287,9 @@ def study(args):
               f"+-0.5 px")
         for whitened in (True, False):
             for kernel in ("huber", "cauchy", None):
-                e, el = _run(ge.SmootherEstimator(whitened=whitened, robust_kernel=kernel), clean,
+                e, el = _run(SmootherEstimator(whitened=whitened, robust_kernel=kernel), clean,
                              cam, truth)
-                e2, _ = _run(ge.SmootherEstimator(whitened=whitened, robust_kernel=kernel), dirty,
+                e2, _ = _run(SmootherEstimator(whitened=whitened, robust_kernel=kernel), dirty,
                              cam, truth_d)
                 print(f"whitened={whitened!s:5} kernel={kernel!s:6} clean: {_fmt(e)} | 5% "
                       f"outliers 20 px: {_fmt(e2)}  ({el:.1f} s)")
@@ -307,25 +297,25 @@ def study(args):
     clean, truth = make_flows(n, args.features, cam, seed=11)
     print("--- rate spectral density q (rad^2/s^3), nose camera, clean +-0.5 px")
     for q in (1e-4, 1e-3, 3e-3, 1e-2, 1e-1, 1e8):
-        e, _ = _run(ge.SmootherEstimator(rate_psd=q), clean, cam, truth)
+        e, _ = _run(SmootherEstimator(rate_psd=q), clean, cam, truth)
         print(f"rate_psd {q:8g}: {_fmt(e)}")
     print("--- wind-angle spectral density (rad^2/s)")
     for qa in (1e-6, 1e-5, 1e-4, 1e-3, 1e8):
-        e, _ = _run(ge.SmootherEstimator(wind_angle_psd=qa), clean, cam, truth)
+        e, _ = _run(SmootherEstimator(wind_angle_psd=qa), clean, cam, truth)
         print(f"wind_angle_psd {qa:8g}: {_fmt(e)}")
     print("--- direction spectral density (rad^2/s)")
     for qd in (1e-4, 1e-3, 3e-3, 1e-2, 1e8):
-        e, _ = _run(ge.SmootherEstimator(direction_psd=qd), clean, cam, truth)
+        e, _ = _run(SmootherEstimator(direction_psd=qd), clean, cam, truth)
         print(f"direction_psd {qd:8g}: {_fmt(e)}")
     print("--- fixed-lag and isam2 vs smoother (defaults)")
-    for name, est in (("smoother", ge.SmootherEstimator()), ("isam2", ge.IncrementalEstimator()),
-                      ("fixed-lag 1 s", ge.FixedLagEstimator(lag_s=1.0))):
+    for name, est in (("smoother", SmootherEstimator()), ("isam2", IncrementalEstimator()),
+                      ("fixed-lag 1 s", FixedLagEstimator(lag_s=1.0))):
         e, el = _run(est, clean, cam, truth)
         print(f"{name:14}: {_fmt(e)}  ({el:.1f} s)")
     print(f"--- max_features, {args.study_frames} frames x 2000 features")
     big, truth_b = make_flows(n, 2000, cam, seed=12)
     for m in (25, 50, 100, 200, 400):
-        e, el = _run(ge.SmootherEstimator(max_features=m, max_wind_features=max(25, m // 2)), big,
+        e, el = _run(SmootherEstimator(max_features=m, max_wind_features=max(25, m // 2)), big,
                      cam, truth_b)
         print(f"max_features {m:4d}: {_fmt(e)}  ({el:.2f} s)")
 
@@ -379,15 +369,15 @@ def flights(args):
             cpu = time.perf_counter() - t0
             ok = j3["status"] == Status.OK
             print(_flight_line(f"{name} {noise} px  per-frame J3", j3, truth, cpu, ok))
-            runs = [("smoother", ge.SmootherEstimator()),
-                    (f"fixed-lag {args.lag:g} s", ge.FixedLagEstimator(lag_s=args.lag))]
+            runs = [("smoother", SmootherEstimator()),
+                    (f"fixed-lag {args.lag:g} s", FixedLagEstimator(lag_s=args.lag))]
             if args.flight_sweep and name == "paper":
                 for key, values in (("rate_psd", (3e-4, 3e-3, 3e-2, 3e-1)),
                                     ("wind_angle_psd", (1e-4, 1e-3, 1e-2, 1e-1)),
                                     ("direction_psd", (1e-4, 1e-3, 3e-3, 1e-2, 1e-1, 1.0)),
                                     ("robust_threshold", (1.345, 3.0)),
                                     ("max_features", (100, 2000))):
-                    runs += [(f"smoother {key}={v:g}", ge.SmootherEstimator(**{key: v}))
+                    runs += [(f"smoother {key}={v:g}", SmootherEstimator(**{key: v}))
                              for v in values]
             for tag, est in runs:
                 t0 = time.perf_counter()

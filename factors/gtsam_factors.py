@@ -311,6 +311,30 @@ def wind_angle_frame_factor(key_angles, mu, nu, mu_T, nu_T, R_body_paper, sigma,
                          R_body_paper, whiten, sigma, kernel, k)
 
 
+def raw_residual_sigma(mu, nu, t_cam, sigma_flow):
+    """One sigma for a frame's raw (homogeneous) Eq. 38 residuals, either factor family.
+
+    A raw residual's noise is ``sigma_flow * |t3| * distance to the FOE``; one noise model per
+    frame takes its RMS over the features.
+
+    Parameters
+    ----------
+    mu, nu : array, shape (N,)
+        Feature positions, paper image axes.
+    t_cam : array, shape (3,)
+        Translation direction at which the distances are taken, paper camera axes.
+    sigma_flow : float
+        Flow noise per axis, 1/s.
+
+    Returns
+    -------
+    float
+        Sigma of the raw residuals.
+    """
+    g = np.hypot(mu * t_cam[2] - t_cam[0], nu * t_cam[2] - t_cam[1])
+    return sigma_flow * float(np.sqrt(np.mean(g * g)))
+
+
 def wind_feature_sigmas(mu, nu, mu_T, nu_T, t_cam, sigma_flow, rate_covariance_cam):
     """Standard deviation of each whitened flow-line residual, rate uncertainty included.
 

@@ -6,9 +6,11 @@ from vgraph.datasets.camera import CameraModel
 from vgraph.datasets.synthetic import camera_mount
 from vgraph.factors import flow_model as fm
 from vgraph.factors import frames
-from vgraph import graph_estimators as ge
 from vgraph.flow import FrameFlow
 from vgraph.frame_solvers import solve_j3_rates
+from vgraph.graph import (DEFAULT_VALLEY_SEARCH_DEG, MIN_PIXEL_NOISE_PX, FixedLagEstimator,
+                          GraphParameters, IncrementalEstimator, SmootherEstimator,
+                          WindAngleStage, initial, prepare_log)
 from vgraph.results import Status
 
 FPS = 30.0
@@ -66,9 +68,9 @@ def _rms(x):
 
 
 ESTIMATORS = {
-    "smoother": lambda **kw: ge.SmootherEstimator(**kw),
-    "isam2": lambda **kw: ge.IncrementalEstimator(**kw),
-    "fixed-lag": lambda **kw: ge.FixedLagEstimator(lag_s=0.5, **kw),
+    "smoother": lambda **kw: SmootherEstimator(**kw),
+    "isam2": lambda **kw: IncrementalEstimator(**kw),
+    "fixed-lag": lambda **kw: FixedLagEstimator(lag_s=0.5, **kw),
 }
 
 
@@ -105,11 +107,11 @@ def test_smoother_beats_per_frame_j3_and_sigmas_are_consistent():
     its marginal sigmas match its errors (RMS of error / sigma within 0.5-2)."""
     cam = _camera()
     flows, omega, alpha, beta = _flows(cam, n_frames=40, sigma_px=0.5, seed=1)
-    params = ge.GraphParameters(pixel_noise_px=0.5)
-    est = ge.SmootherEstimator(params).estimate(flows, cam)
+    params = GraphParameters(pixel_noise_px=0.5)
+    est = SmootherEstimator(params).estimate(flows, cam)
     w, a, b = _arrays(est)
     # per-frame references: each frame alone (no smoothness prior), and the paper's J3
-    alone = ge.SmootherEstimator(params, rate_psd=1e8, wind_angle_psd=1e8,
+    alone = SmootherEstimator(params, rate_psd=1e8, wind_angle_psd=1e8,
                                  direction_psd=1e8).estimate(flows, cam)
     w1, a1, b1 = _arrays(alone)
     assert _rms(w - omega) * 1.5 < _rms(w1 - omega)
@@ -126,15 +128,15 @@ def test_fixed_lag_is_causal():
     flows, *_ = _flows(cam, n_frames=30, sigma_px=0.5, seed=2)
     later, *_ = _flows(cam, n_frames=15, sigma_px=2.0, seed=3, start=15)
     altered = flows[:15] + later
-    fl = ge.FixedLagEstimator(lag_s=0.3)
+    fl = FixedLagEstimator(lag_s=0.3)
     w, a, b = _arrays(fl.estimate(flows, cam))
     w2, a2, b2 = _arrays(fl.estimate(altered, cam))
     np.testing.assert_array_equal(w[:15], w2[:15])
     np.testing.assert_array_equal(a[:15], a2[:15])
     assert np.max(np.abs(w[15:] - w2[15:])) > 1e-6
     # the smoother, by contrast, is not causal: later frames move earlier estimates
-    ws, _, _ = _arrays(ge.SmootherEstimator().estimate(flows, cam))
-    ws2, _, _ = _arrays(ge.SmootherEstimator().estimate(altered, cam))
+    ws, _, _ = _arrays(SmootherEstimator().estimate(flows, cam))
+    ws2, _, _ = _arrays(SmootherEstimator().estimate(altered, cam))
     assert np.max(np.abs(ws[10:15] - ws2[10:15])) > 1e-6
 
 
@@ -145,9 +147,9 @@ def test_robust_kernel_resists_outliers(kernel):
     cam = _camera()
     clean, omega, alpha, _ = _flows(cam, sigma_px=0.3, seed=4)
     dirty, *_ = _flows(cam, sigma_px=0.3, seed=4, outliers=0.05)
-    w_clean, _, _ = _arrays(ge.SmootherEstimator(robust_kernel=kernel).estimate(clean, cam))
-    w_rob, a_rob, _ = _arrays(ge.SmootherEstimator(robust_kernel=kernel).estimate(dirty, cam))
-    w_ls, a_ls, _ = _arrays(ge.SmootherEstimator(robust_kernel=None).estimate(dirty, cam))
+    w_clean, _, _ = _arrays(SmootherEstimator(robust_kernel=kernel).estimate(clean, cam))
+    w_rob, a_rob, _ = _arrays(SmootherEstimator(robust_kernel=kernel).estimate(dirty, cam))
+    w_ls, a_ls, _ = _arrays(SmootherEstimator(robust_kernel=None).estimate(dirty, cam))
     assert _rms(w_rob - omega) < 2.0 * _rms(w_clean - omega)
     assert _rms(w_rob - omega) < 0.5 * _rms(w_ls - omega)
     assert _rms(a_rob - alpha) < 0.5 * _rms(a_ls - alpha)
@@ -191,31 +193,31 @@ def test_bad_input_is_reported():
     cam = _camera()
     flows, *_ = _flows(cam, n_frames=3)
     with pytest.raises(ValueError, match="no flows"):
-        ge.SmootherEstimator().estimate([], cam)
+        SmootherEstimator().estimate([], cam)
     with pytest.raises(ValueError, match="strictly increasing"):
-        ge.SmootherEstimator().estimate([flows[1], flows[0]], cam)
+        SmootherEstimator().estimate([flows[1], flows[0]], cam)
     with pytest.raises(TypeError, match="FrameFlow"):
-        ge.SmootherEstimator().estimate([1, 2], cam)
+        SmootherEstimator().estimate([1, 2], cam)
     with pytest.raises(ValueError, match="rate_psd"):
-        ge.GraphParameters(rate_psd=0.0)
+        GraphParameters(rate_psd=0.0)
     with pytest.raises(ValueError, match="robust_kernel"):
-        ge.GraphParameters(robust_kernel="tukey")
+        GraphParameters(robust_kernel="tukey")
     with pytest.raises(ValueError, match="min_features"):
-        ge.GraphParameters(min_features=3)
+        GraphParameters(min_features=3)
     with pytest.raises(ValueError, match="lag_s"):
-        ge.FixedLagEstimator(lag_s=-1.0)
+        FixedLagEstimator(lag_s=-1.0)
     with pytest.raises(ValueError, match="must exceed"):
-        ge.FixedLagEstimator(lag_s=0.01).estimate(flows, cam)
+        FixedLagEstimator(lag_s=0.01).estimate(flows, cam)
     with pytest.raises(TypeError, match="GraphParameters"):
-        ge.SmootherEstimator(params={"rate_psd": 1.0})
+        SmootherEstimator(params={"rate_psd": 1.0})
     with pytest.raises(ValueError, match="max_wind_sigma_rad"):
-        ge.GraphParameters(max_wind_sigma_rad=0.0)
+        GraphParameters(max_wind_sigma_rad=0.0)
     with pytest.raises(ValueError, match="min_parallax_snr"):
-        ge.GraphParameters(min_parallax_snr=-1.0)
+        GraphParameters(min_parallax_snr=-1.0)
     with pytest.raises(ValueError, match="valley_search_deg"):
-        ge.GraphParameters(valley_search_deg=60.0)
+        GraphParameters(valley_search_deg=60.0)
     with pytest.raises(ValueError, match="noise_warmup_s"):
-        ge.FixedLagEstimator(noise_warmup_s=np.inf)
+        FixedLagEstimator(noise_warmup_s=np.inf)
 
 
 @pytest.mark.parametrize("mode", list(ESTIMATORS))
@@ -237,14 +239,14 @@ def test_pixel_noise_is_estimated_from_the_data(sigma_px):
     0.5 px gives 0.4-0.65 px; noise-free flow gives the floor ``MIN_PIXEL_NOISE_PX``."""
     cam = _camera()
     flows, *_ = _flows(cam, n_frames=30, n_features=100, sigma_px=sigma_px, seed=5)
-    setup = ge._prepare(flows, cam, ge.GraphParameters())
+    setup = prepare_log(flows, cam, GraphParameters())
     px = setup.sigma_flow * cam.fx * np.sqrt(2.0) / FPS
     if sigma_px == 0.0:
-        assert px == pytest.approx(ge.MIN_PIXEL_NOISE_PX)
+        assert px == pytest.approx(MIN_PIXEL_NOISE_PX)
     else:
         assert 0.4 < px < 0.65
     with pytest.raises(ValueError, match="pixel_noise_px"):
-        ge.GraphParameters(pixel_noise_px=0.0)
+        GraphParameters(pixel_noise_px=0.0)
 
 
 @pytest.mark.parametrize("mode", list(ESTIMATORS))
@@ -272,18 +274,18 @@ def test_wind_angle_sigmas_include_the_rate_uncertainty():
     0.5-2) and exceed the graph's sigmas without stage one's rate uncertainty."""
     cam = _camera()
     flows, omega, alpha, beta = _flows(cam, n_frames=40, sigma_px=0.5, seed=1)
-    est = ge.SmootherEstimator(pixel_noise_px=0.5).estimate(flows, cam)
+    est = SmootherEstimator(pixel_noise_px=0.5).estimate(flows, cam)
     _, a, b = _arrays(est)
     for x, truth, name in ((a, alpha, "sigma_alpha"), (b, beta, "sigma_beta")):
         s = np.array([getattr(e, name) for e in est])
         assert 0.5 < _rms((x - truth) / s) < 2.0, name
     # the same graph with the rates taken as exact gives smaller sigmas
-    setup = ge._prepare(flows, cam, ge.GraphParameters(pixel_noise_px=0.5))
-    two = ge._StageTwo(setup)
+    setup = prepare_log(flows, cam, GraphParameters(pixel_noise_px=0.5))
+    two = WindAngleStage(setup)
     k = 20
     w = est[k].omega
     t = cam.R_body_paper.T @ frames.velocity_direction_from_wind_angles(est[k].alpha, est[k].beta)
-    two.frame(k, w, t, np.diag(np.square(est[k].sigma_omega)))
+    two.frame(k, setup.sigma_flow, w, t, np.diag(np.square(est[k].sigma_omega)))
     assert np.all(np.diag(two.rate_term(k, [est[k].alpha, est[k].beta])) > 0)
 
 
@@ -295,17 +297,17 @@ def test_fixed_lag_noise_estimate_is_causal():
     flows, omega, *_ = _flows(cam, n_frames=30, n_features=100, sigma_px=0.5, seed=2)
     later, *_ = _flows(cam, n_frames=15, n_features=100, sigma_px=2.0, seed=3, start=15)
     altered = flows[:15] + later
-    fl = ge.FixedLagEstimator(lag_s=0.3, noise_warmup_s=0.2)
+    fl = FixedLagEstimator(lag_s=0.3, noise_warmup_s=0.2)
     w, a, _ = _arrays(fl.estimate(flows, cam))
     w2, a2, _ = _arrays(fl.estimate(altered, cam))
     np.testing.assert_array_equal(w[:15], w2[:15])
     np.testing.assert_array_equal(a[:15], a2[:15])
     # the warm-up changes the estimates after it (a noise estimate differing from the fallback)
-    w3, _, _ = _arrays(ge.FixedLagEstimator(lag_s=0.3, noise_warmup_s=10.0).estimate(flows, cam))
+    w3, _, _ = _arrays(FixedLagEstimator(lag_s=0.3, noise_warmup_s=10.0).estimate(flows, cam))
     np.testing.assert_array_equal(w[:6], w3[:6])
     assert np.max(np.abs(w[6:] - w3[6:])) > 1e-9
     # a given pixel noise is authoritative: no warm-up estimate
-    given = [_arrays(ge.FixedLagEstimator(lag_s=0.3, noise_warmup_s=s, pixel_noise_px=0.5)
+    given = [_arrays(FixedLagEstimator(lag_s=0.3, noise_warmup_s=s, pixel_noise_px=0.5)
                      .estimate(flows, cam))[0] for s in (0.2, 10.0)]
     np.testing.assert_array_equal(given[0], given[1])
 
@@ -319,19 +321,19 @@ def test_valley_search_only_on_weak_parallax(monkeypatch):
     near, *_ = _flows(cam, n_frames=3, n_features=60, sigma_px=0.5, seed=7)
     far, *_ = _flows(cam, n_frames=3, n_features=60, sigma_px=0.5, seed=7, depth_m=(1e3, 4e3))
     calls = []
-    refine = ge._refined_guess
-    monkeypatch.setattr(ge, "_refined_guess", lambda *a: calls.append(1) or refine(*a))
+    refine = initial.refined_guess
+    monkeypatch.setattr(initial, "refined_guess", lambda *a: calls.append(1) or refine(*a))
     for flows, weak in ((near, False), (far, True)):
-        setup = ge._prepare(flows, cam, ge.GraphParameters(pixel_noise_px=0.5))
-        assert setup.valley_search_deg == ge.DEFAULT_VALLEY_SEARCH_DEG
+        setup = prepare_log(flows, cam, GraphParameters(pixel_noise_px=0.5))
+        assert setup.valley_search_deg == DEFAULT_VALLEY_SEARCH_DEG
         frame = setup.frames[1]
-        omega, t = ge._frame_solver_guess(frame, setup.R)
+        omega, t = frame.j3_guess
         calls.clear()
-        found = ge._valley_candidates(frame, setup, omega, t)
+        found = initial.valley_candidates(frame, setup, setup.sigma_flow, omega, t)
         assert len(calls) == (2 if weak else 0)
         step = np.deg2rad(setup.valley_search_deg)
         for _, t_alt in found:
             assert np.cos(2 * step) - 1e-12 <= np.dot(t_alt, t) <= np.cos(0.5 * step) + 1e-12
-    off = ge._prepare(far, cam, ge.GraphParameters(pixel_noise_px=0.5, valley_search_deg=0.0))
-    assert ge._valley_candidates(off.frames[1], off, omega, t) == []
-    assert ge._prepare(far, cam, ge.GraphParameters(), causal=True).valley_search_deg == 0.0
+    off = prepare_log(far, cam, GraphParameters(pixel_noise_px=0.5, valley_search_deg=0.0))
+    assert initial.valley_candidates(off.frames[1], off, off.sigma_flow, omega, t) == []
+    assert prepare_log(far, cam, GraphParameters(), causal=True).valley_search_deg == 0.0

@@ -230,6 +230,21 @@ def test_wind_feature_sigmas_match_monte_carlo():
         gf.wind_feature_sigmas(*meas, t, sigma_flow, np.eye(2))
 
 
+def test_raw_residual_sigma_matches_monte_carlo():
+    """One sigma for a frame's raw Eq. 38 residuals: the RMS over the frame's features of the
+    residual noise that flow noise gives (4000 draws), within 3%."""
+    rng = np.random.default_rng(2)
+    R = _tilted(25.0)
+    (mu, nu, mu_dot, nu_dot), omega, t = _features(rng, R, n=15)
+    sigma_flow = 0.01
+    clean = gf.foe_residual(mu, nu, mu_dot, nu_dot, R.T @ omega, t)
+    draws = [gf.foe_residual(mu, nu, mu_dot + rng.normal(scale=sigma_flow, size=mu.size),
+                             nu_dot + rng.normal(scale=sigma_flow, size=mu.size), R.T @ omega, t)
+             - clean for _ in range(4000)]
+    rms = float(np.sqrt(np.mean(np.square(draws))))
+    assert gf.raw_residual_sigma(mu, nu, t, sigma_flow) == pytest.approx(rms, rel=0.03)
+
+
 def _fit_angles(features, R, sigma, angles0):
     graph = gtsam.NonlinearFactorGraph()
     graph.add(gf.wind_angle_frame_factor(A(0), *features, R, sigma))

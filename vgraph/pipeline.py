@@ -13,16 +13,16 @@ def make_estimator(mode, lag_s=1.0, **parameters):
     lag_s : float
         Window of the fixed-lag smoother, s.
     **parameters
-        Overrides of :class:`vgraph.graph_estimators.GraphParameters` (``None`` values ignored).
+        Overrides of :class:`vgraph.graph.GraphParameters` (``None`` values ignored).
     """
-    from vgraph import graph_estimators as ge
+    from vgraph.graph import ESTIMATORS
 
     overrides = {k: v for k, v in parameters.items() if v is not None}
-    if mode not in ge.ESTIMATORS:
-        raise ValueError(f"mode must be one of {tuple(ge.ESTIMATORS)}, got {mode!r}")
+    if mode not in ESTIMATORS:
+        raise ValueError(f"mode must be one of {tuple(ESTIMATORS)}, got {mode!r}")
     if mode == "fixed-lag":
         overrides["lag_s"] = lag_s
-    return ge.ESTIMATORS[mode](**overrides)
+    return ESTIMATORS[mode](**overrides)
 
 
 def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_features=None,

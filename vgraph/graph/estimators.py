@@ -1,0 +1,241 @@
+"""The three factor-graph estimators: one two-stage skeleton over three backends.
+
+Stage one (rates, :mod:`vgraph.graph.rates`) -> its estimate and marginals -> stage two
+(wind-axis angles, :mod:`vgraph.graph.wind_angles`) -> one FrameEstimate per flow. The
+estimators differ only in their backend (:mod:`vgraph.graph.backends`) and in when they report:
+
+* :class:`SmootherEstimator`: batch Levenberg-Marquardt over the whole log (offline; every
+  estimate uses all data).
+* :class:`IncrementalEstimator`: ``gtsam.ISAM2`` fed frame by frame; reports the final estimates.
+* :class:`FixedLagEstimator`: ``gtsam.IncrementalFixedLagSmoother``, both stages per frame;
+  reports at each frame what was known at that frame (causal).
+"""
+import sys
+from dataclasses import replace
+
+import numpy as np
+from gtsam.symbol_shorthand import A, T, W
+from tqdm import tqdm
+
+from vgraph.results import FrameEstimate, Status
+
+from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
+from .noise import CausalFlowNoise
+from .parameters import NOISE_WARMUP_S, GraphParameters
+from .prepare import prepare_log
+from .rates import RateStage
+from .wind_angles import WindAngleStage
+
+
+def progress_steps(total, stage, progress):
+    """``range(total)``, reporting progress: a tqdm bar on stderr if ``progress`` is True, or
+    ``progress(stage, done, total)`` after each step (and once with ``done = 0``) if callable."""
+    if callable(progress):
+        progress(stage, 0, total)
+        for k in range(total):
+            yield k
+            progress(stage, k + 1, total)
+    else:
+        yield from tqdm(range(total), desc=stage, disable=not progress, file=sys.stderr,
+                        leave=False)
+
+
+def sigma_of(cov):
+    """Standard deviations of a covariance matrix (negative diagonal entries clipped to 0)."""
+    return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+
+
+def frame_estimate(frame, omega, cov_omega, angles, cov_angles, params, parallax=True):
+    """One FrameEstimate from a frame's rates and angles and their covariances.
+
+    Status ``prior_only`` without features; ``no_parallax`` (angles NaN, their sigmas kept)
+    where the frame had too few parallax features for stage two (``parallax`` False: its
+    angles would be the walk's alone) or alpha's or beta's sigma exceeds
+    ``params.max_wind_sigma_rad``.
+    """
+    sig_omega, sig_angles = sigma_of(cov_omega), sigma_of(cov_angles)
+    status = Status.OK if frame.ok else Status.PRIOR_ONLY
+    alpha, beta = float(angles[0]), float(angles[1])
+    if status == Status.OK and (not parallax  # NaN sigma: unknown, kept
+                                or np.max(sig_angles) > params.max_wind_sigma_rad):
+        status, alpha, beta = Status.NO_PARALLAX, np.nan, np.nan
+    return FrameEstimate(t_s=frame.t_s, omega=np.asarray(omega, float).copy(),
+                         alpha=alpha, beta=beta,
+                         sigma_omega=np.asarray(sig_omega, float).copy(),
+                         sigma_alpha=float(sig_angles[0]), sigma_beta=float(sig_angles[1]),
+                         n_features=len(frame.flow) if frame.ok else 0,
+                         status=status)
+
+
+class TwoStageRun:
+    """One estimation run: both stages' builders, each with its backend.
+
+    The skeleton's steps, per frame ``k``: :meth:`add_rates`, :meth:`rates_of` (stage one's
+    estimate and marginal), :meth:`add_angles`, :meth:`report`. An offline estimator takes each
+    step over all frames before the next; the fixed-lag smoother takes all four per frame.
+    """
+
+    def __init__(self, log, rate_backend, angle_backend):
+        self.log = log
+        self.rates, self.angles = RateStage(log), WindAngleStage(log)
+        self.rate_backend, self.angle_backend = rate_backend, angle_backend
+
+    def add_rates(self, k, sigma_flow, max_direction_gap_s=np.inf):
+        """Stage one: frame ``k``'s factors into the rate backend; an incremental backend's
+        estimate of frame ``k`` is where frame ``k + 1`` starts."""
+        frame = self.log.frames[k]
+        graph, values, keys = self.rates.frame(k, sigma_flow, max_direction_gap_s)
+        self.rate_backend.add(graph, values, keys, frame.t_s)
+        if self.rate_backend.incremental:
+            est = self.rate_backend.estimate()
+            t_k = est.atUnit3(T(k)).point3() if frame.ok else self.rates.previous[1]
+            self.rates.update_previous(est.atVector(W(k)), t_k)
+
+    def rates_of(self, k):
+        """(omega_body, t_cam or None without features, rate covariance 3x3) of frame ``k``,
+        from the rate backend's current estimate."""
+        est = self.rate_backend.estimate()
+        t_cam = est.atUnit3(T(k)).point3() if self.log.frames[k].ok else None
+        return est.atVector(W(k)), t_cam, self.rate_backend.marginal(W(k), 3)
+
+    def add_angles(self, k, sigma_flow, omega_body, t_cam, rate_cov):
+        """Stage two: frame ``k``'s factors, given stage one's values, into the angle backend."""
+        graph, values, keys = self.angles.frame(k, sigma_flow, omega_body, t_cam, rate_cov)
+        self.angle_backend.add(graph, values, keys, self.log.frames[k].t_s)
+
+    def report(self, k, omega_body, rate_cov):
+        """Frame ``k``'s FrameEstimate from the angle backend's current estimate."""
+        angles = self.angle_backend.estimate().atVector(A(k))
+        cov = self.angles.angle_covariance(k, angles, self.angle_backend.marginal(A(k), 2))
+        return frame_estimate(self.log.frames[k], omega_body, rate_cov, angles, cov,
+                              self.log.params, k in self.angles.parallax)
+
+
+class GraphEstimator:
+    """Common interface: ``estimate(flows, camera, progress=False) -> list[FrameEstimate]``.
+
+    Parameters
+    ----------
+    params : GraphParameters, optional
+    **overrides
+        Fields of :class:`GraphParameters` to change.
+    """
+
+    #: A causal estimator may not estimate the pixel noise from the whole log.
+    causal = False
+
+    def __init__(self, params=None, **overrides):
+        params = GraphParameters() if params is None else params
+        if not isinstance(params, GraphParameters):
+            raise TypeError("params must be a GraphParameters")
+        self.params = replace(params, **overrides) if overrides else params
+
+    def backend(self):
+        """A new backend for one stage of one run."""
+        raise NotImplementedError
+
+    def estimate(self, flows, camera, progress=False):
+        """Rates and wind-axis angles at every flow.
+
+        Parameters
+        ----------
+        flows : sequence of FrameFlow
+            One per frame, times strictly increasing.
+        camera : vgraph.datasets.camera.CameraModel
+            Focal length (for the noise) and mount.
+        progress : bool or callable
+            True: progress bar on stderr; a callable is called as ``progress(stage, done,
+            total)`` (stage ``"rates"`` then ``"wind angles"`` offline, ``"frames"`` causal).
+
+        Returns
+        -------
+        list of FrameEstimate
+            One per flow, in order; body axes. Status ``ok``, ``prior_only`` or
+            ``no_parallax``.
+        """
+        log = prepare_log(flows, camera, self.params, causal=self.causal)
+        return self._run(log, progress)
+
+    def _run(self, log, progress):
+        """The offline skeleton: stage one over every frame, then stage two."""
+        K, sigma = len(log.frames), log.sigma_flow
+        run = TwoStageRun(log, self.backend(), self.backend())
+        for k in progress_steps(K, "rates", progress):
+            run.add_rates(k, sigma)
+        rates = [run.rates_of(k) for k in range(K)]
+        for k in progress_steps(K, "wind angles", progress):
+            run.add_angles(k, sigma, *rates[k])
+        return [run.report(k, rates[k][0], rates[k][2]) for k in range(K)]
+
+
+class SmootherEstimator(GraphEstimator):
+    """Offline smoother: batch Levenberg-Marquardt over the whole log, both stages."""
+
+    def backend(self):
+        return BatchBackend(self.params)
+
+
+class IncrementalEstimator(GraphEstimator):
+    """``gtsam.ISAM2`` fed one frame at a time; returns the final (smoothed) estimates."""
+
+    def backend(self):
+        return ISAM2Backend(self.params)
+
+
+class FixedLagEstimator(GraphEstimator):
+    """Causal sliding-window smoother (``gtsam.IncrementalFixedLagSmoother``).
+
+    The estimate reported at frame ``k`` is the window's estimate of frame ``k`` right after
+    frame ``k`` was added: it never uses later frames. The valley search is off by default.
+
+    Parameters
+    ----------
+    lag_s : float
+        Window length, s; variables older than this are marginalised out.
+    params : GraphParameters, optional
+    noise_warmup_s : float
+        With ``pixel_noise_px`` None: the pixel noise is estimated from the frames of the first
+        this many seconds once they have arrived (:class:`vgraph.graph.noise.CausalFlowNoise`).
+    **overrides
+        Fields of :class:`GraphParameters` to change.
+    """
+
+    causal = True
+
+    def __init__(self, lag_s=1.0, params=None, noise_warmup_s=NOISE_WARMUP_S, **overrides):
+        super().__init__(params, **overrides)
+        if not (np.isfinite(lag_s) and lag_s > 0):
+            raise ValueError(f"lag_s must be positive and finite, got {lag_s!r}")
+        if not (np.isfinite(noise_warmup_s) and noise_warmup_s >= 0):
+            raise ValueError(f"noise_warmup_s must be non-negative and finite, "
+                             f"got {noise_warmup_s!r}")
+        self.lag_s = float(lag_s)
+        self.noise_warmup_s = float(noise_warmup_s)
+
+    def backend(self):
+        return FixedLagBackend(self.params, self.lag_s)
+
+    def _run(self, log, progress):
+        """The skeleton's four steps per frame, reported as each frame arrives."""
+        K = len(log.frames)
+        if K > 1 and self.lag_s <= float(np.max(log.dt_s[1:])):
+            raise ValueError(f"lag_s = {self.lag_s} s must exceed the largest interval between "
+                             f"flows ({float(np.max(log.dt_s[1:])):.3g} s)")
+        run = TwoStageRun(log, self.backend(), self.backend())
+        noise = CausalFlowNoise(log, self.noise_warmup_s)
+        out = []
+        for k in progress_steps(K, "frames", progress):
+            sigma = noise.at(k)
+            # Only link directions still inside the window (older ones are marginalised).
+            run.add_rates(k, sigma, max_direction_gap_s=0.5 * self.lag_s)
+            omega, t_cam, rate_cov = run.rates_of(k)
+            run.add_angles(k, sigma, omega, t_cam, rate_cov)
+            out.append(run.report(k, omega, rate_cov))
+            run.angles.update_previous(run.angle_backend.estimate().atVector(A(k)))
+            run.angles.forget(k)
+        return out
+
+
+#: Estimator class of each mode name used by the pipeline and the CLI.
+ESTIMATORS = {"smoother": SmootherEstimator, "isam2": IncrementalEstimator,
+              "fixed-lag": FixedLagEstimator}

@@ -1,0 +1,159 @@
+"""Initial values of stage one: where each frame's rates and translation direction start.
+
+Candidates are the previous frame's values, the per-frame J3 solve and (first frame) the frame
+solved alone from level flight; the one of least robust cost wins. On weak parallax the frame is
+also solved alone from the direction pitched up and down (:func:`valley_candidates`), and a
+frame no candidate explains is solved alone from the best one (:func:`initial_guess`).
+"""
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import T, W
+
+from vgraph.factors import gtsam_factors as gf
+from vgraph.factors.foe_residual import expansion, foe_residual, translational_flow_estimate
+from vgraph.factors.frames import velocity_direction_from_wind_angles, wind_angles_from_velocity
+from vgraph.frame_solvers import solve_j3_rates
+
+from .backends import levenberg_marquardt
+from .parameters import REFINE_MEDIAN_LOSS, VALLEY_SEARCH_MAX_SNR
+
+
+def nominal_direction(R_body_paper):
+    """Paper-camera-axis direction of the body x axis (flight at alpha = beta = 0)."""
+    return R_body_paper.T @ np.array([1.0, 0.0, 0.0])
+
+
+def wind_angles_of_direction(t_cam, R_body_paper):
+    """(alpha, beta), rad, of the translation direction ``t_cam`` (paper camera axes)."""
+    alpha, beta = wind_angles_from_velocity(R_body_paper @ np.asarray(t_cam, dtype=float))
+    return np.array([float(alpha), float(beta)])
+
+
+def direction_of_wind_angles(angles):
+    """Body-axis unit velocity of ``angles = (alpha, beta)``, rad."""
+    return velocity_direction_from_wind_angles(angles[0], angles[1])
+
+
+def solve_frame(frame):
+    """(omega_body, t_cam) of the per-frame J3 solve of a prepared frame, or None.
+
+    ``t_cam`` is a unit vector (paper camera axes) with the flow streaming away from the FOE.
+    None where the frame is not ``ok`` or J3 fails. Use the cached ``frame.j3_guess``.
+    """
+    if not frame.ok:
+        return None
+    try:
+        omega_cam, t_cam, _ = solve_j3_rates(frame.flow)
+    except (ValueError, np.linalg.LinAlgError, RuntimeError):
+        return None
+    omega_cam, t_cam = np.asarray(omega_cam, float), np.asarray(t_cam, float)
+    if not (np.all(np.isfinite(omega_cam)) and np.all(np.isfinite(t_cam))
+            and np.linalg.norm(t_cam) > 0):
+        return None
+    f = frame.flow
+    if np.sum(expansion(f.mu, f.nu, f.mu_dot, f.nu_dot, omega_cam, t_cam)) < 0:
+        t_cam = -t_cam  # the mirror solution of Eq. 38: flow must stream away from the FOE
+    return frame.R_body_paper @ omega_cam, t_cam / np.linalg.norm(t_cam)
+
+
+def frame_losses(frame, sigma_flow, params, omega_body, t_cam):
+    """Stage one's robust loss of every feature of a frame at (omega_body, t_cam), shape (N,).
+
+    ``sigma_flow``: the flow noise, 1/s; ``params``: the robust kernel and its threshold.
+    """
+    f, R = frame.flow, frame.R_body_paper
+    e = foe_residual(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega_body, t_cam, whiten=True)
+    return gf.robust_loss(e / sigma_flow, params.robust_kernel, params.robust_threshold)
+
+
+def refined_guess(frame, sigma_flow, params, omega0, t0):
+    """(omega_body, t_cam) of the frame alone, by Levenberg-Marquardt from (omega0, t0) with a
+    weak prior (``initial_rate_sigma``) on the rates; (omega0, t0) if GTSAM fails."""
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    f, R = frame.flow, frame.R_body_paper
+    graph.add(gf.rates_foe_frame_factor(W(0), T(0), f.mu, f.nu, f.mu_dot, f.nu_dot, R,
+                                        sigma_flow, params.robust_kernel,
+                                        params.robust_threshold))
+    graph.add(gtsam.PriorFactorVector(
+        W(0), omega0, gtsam.noiseModel.Isotropic.Sigma(3, params.initial_rate_sigma)))
+    values.insert(W(0), omega0)
+    values.insert(T(0), gtsam.Unit3(t0))
+    try:
+        result = levenberg_marquardt(graph, values, params)
+    except RuntimeError:
+        return omega0, t0
+    omega, t = result.atVector(W(0)), result.atUnit3(T(0)).point3()
+    if np.sum(expansion(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega, t)) < 0:
+        t = -t  # the mirror solution of Eq. 38
+    return omega, t
+
+
+def valley_candidates(frame, log, sigma_flow, omega, t):
+    """The frame solved alone from ``t`` pitched by +-``log.valley_search_deg`` (alpha changed).
+
+    Where parallax is weak (median translational flow below :data:`VALLEY_SEARCH_MAX_SNR` flow
+    sigmas) Eq. 38 has a second valley: pitch rate traded against alpha. Kept: solutions between
+    half and twice the step from ``t``; nearer ones are ``t``'s own valley (taking them would
+    swap the chain's start for the frame's noisier robust optimum), farther ones the frame's
+    degenerate far-off-image FOEs. docs/tuning.md#valley_search_deg
+
+    Returns
+    -------
+    list of (omega_body, t_cam)
+        Empty with the search off, on a frame without features or on strong parallax.
+    """
+    step = np.deg2rad(log.valley_search_deg)
+    if step == 0 or not frame.ok:
+        return []
+    f, R = frame.flow, frame.R_body_paper
+    mu_T, nu_T, _ = translational_flow_estimate(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega)
+    if np.median(np.hypot(mu_T, nu_T)) >= VALLEY_SEARCH_MAX_SNR * sigma_flow:
+        return []  # strong parallax: one valley; a frame's far minima are outliers' doing
+    out = []
+    alpha, beta = wind_angles_of_direction(t, R)
+    for sign in (1.0, -1.0):
+        start = R.T @ direction_of_wind_angles((alpha + sign * step, beta))
+        w, t_alt = refined_guess(frame, sigma_flow, log.params, omega, start)
+        if np.cos(2.0 * step) <= np.dot(t_alt, t) <= np.cos(0.5 * step):
+            out.append((w, t_alt))
+    return out
+
+
+def initial_guess(frame, log, sigma_flow, previous, first=False):
+    """(omega_body, t_cam) to start a frame from.
+
+    Candidates: ``previous`` (the previous frame's estimate or guess), the per-frame J3 solve
+    (with ``use_frame_solver``) and, on the ``first`` frame with features, the frame solved
+    alone from ``previous`` (there is no previous estimate). The candidate of least robust cost
+    wins: J3's FOE-plane solve can fail where the FOE is at infinity (a side-looking camera),
+    the sphere does not. Then the valley search may replace it, and a winner whose median
+    feature loss exceeds :data:`REFINE_MEDIAN_LOSS` is solved alone.
+    """
+    if not frame.ok:
+        return previous  # no features to judge candidates by (nor a J3 solve)
+    params = log.params
+    candidates = [previous]
+    if params.use_frame_solver:
+        guess = frame.j3_guess
+        if guess is not None:
+            candidates.append(guess)
+    if first:
+        candidates.append(refined_guess(frame, sigma_flow, params, *previous))
+    losses = [frame_losses(frame, sigma_flow, params, w, t) for w, t in candidates]
+    costs = [float(np.sum(x)) for x in losses]
+    best = int(np.argmin(costs))
+    omega, t = candidates[best]
+    for w, t_alt in valley_candidates(frame, log, sigma_flow, omega, t):
+        loss = frame_losses(frame, sigma_flow, params, w, t_alt)
+        if float(np.sum(loss)) < costs[best]:
+            omega, t, costs[best], losses[best] = w, t_alt, float(np.sum(loss)), loss
+    if np.median(losses[best]) > REFINE_MEDIAN_LOSS:
+        # no candidate explains most features: solve the frame alone from the best one
+        refined = refined_guess(frame, sigma_flow, params, omega, t)
+        if float(np.sum(frame_losses(frame, sigma_flow, params, *refined))) < costs[best]:
+            omega, t = refined
+    # Eq. 38 cannot tell t from -t. After the first frame, continuity decides (the direction
+    # moves little between frames; expansion needs good rates and fails as t3 -> 0).
+    if not first and np.dot(t, previous[1]) < 0:
+        t = -t
+    return omega, t

@@ -1,0 +1,172 @@
+"""Parameters of the factor-graph estimators, and the fixed numbers behind them.
+
+Every default was chosen by measurement on the simulated flights and synthetic logs; the figures
+and the commands that give them are in docs/tuning.md#factor-graph.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from vgraph.factors.gtsam_factors import ROBUST_KERNELS
+from vgraph.frame_solvers import MAX_WIND_SIGMA_RAD
+
+#: Factor layouts: one numpy-vectorised factor per frame, or one ``CustomFactor`` per feature.
+LAYOUTS = ("frame", "feature")
+
+#: A frame's initial guess is refined alone when the median robust loss of its features exceeds
+#: this (about 0.23 at the optimum): a median, so a few outlier tracks do not trigger it.
+REFINE_MEDIAN_LOSS = 2.0
+#: Frames, spread over the log, whose per-frame J3 residuals give the flow noise when
+#: ``pixel_noise_px`` is None.
+NOISE_SAMPLE_FRAMES = 40
+#: Floor of the estimated track noise, px: noise-free flow still carries the central
+#: differences' truncation error, and a zero sigma would make the priors irrelevant.
+MIN_PIXEL_NOISE_PX = 0.01
+#: Track noise assumed where it cannot be estimated (no frame solved; the causal fixed-lag
+#: smoother before its warm-up ends), px.
+FALLBACK_PIXEL_NOISE_PX = 0.3
+#: The fixed-lag smoother's noise warm-up, s: with ``pixel_noise_px`` None it estimates the
+#: noise from the frames of its first this many seconds, once they have arrived, then keeps it.
+NOISE_WARMUP_S = 1.0
+#: Levenberg-Marquardt stops when the cost changes by less than this fraction (far below the
+#: noise; tighter tolerances only add damped retries).
+LM_RELATIVE_ERROR_TOL = 1e-6
+#: ... or by less than this many cost units (half chi^2) per tangent dimension of the unknowns:
+#: below what fitting the noise gives. See docs/tuning.md#lm_cost_decrease_per_dim.
+LM_COST_DECREASE_PER_DIM = 0.1
+#: The valley search runs on frames whose median translational flow is below this many flow
+#: sigmas (weak parallax). See docs/tuning.md#valley_search_max_snr.
+VALLEY_SEARCH_MAX_SNR = 6.0
+#: ``valley_search_deg`` of the offline estimators when None (the fixed-lag smoother: 0).
+DEFAULT_VALLEY_SEARCH_DEG = 12.0
+#: Extra iSAM2 updates on the first frame, which starts from the nominal guess.
+FIRST_FRAME_EXTRA_UPDATES = 5
+
+
+@dataclass(frozen=True)
+class GraphParameters:
+    """Parameters shared by the factor-graph estimators (SI units, radians).
+
+    Sweeps behind every default, and the estimators' accuracy with them on the simulated
+    flights: docs/tuning.md#factor-graph.
+
+    Attributes
+    ----------
+    pixel_noise_px : float or None
+        Std of a tracked feature's position, px per axis (uniform +-0.5 px: 0.29 px). Default
+        None: estimated from the log (:mod:`vgraph.graph.noise`). docs/tuning.md#pixel_noise_px
+    rate_psd : float
+        Body angular-acceleration spectral density, rad^2/s^3: the rates' random walk has
+        ``sigma = sqrt(rate_psd * dt)`` per step. Default 3e-3. docs/tuning.md#rate_psd
+    wind_angle_psd : float
+        Spectral density of the (alpha, beta) random walk of stage two, rad^2/s. Default 1e-3.
+        docs/tuning.md#wind_angle_psd
+    direction_psd : float
+        Spectral density of stage one's translation-direction walk, rad^2/s; also sets how far
+        the direction trades against the rates at weak parallax. Default 3e-3.
+        docs/tuning.md#direction_psd
+    robust_kernel : {"huber", "cauchy"} or None
+        Kernel on every feature's residual. Default "huber". docs/tuning.md#robust_kernel
+    robust_threshold : float
+        Kernel threshold, residual sigmas. Default 2.0. docs/tuning.md#robust_threshold
+    whitened : bool
+        Whitened residual (perpendicular translational flow, 1/s) or the raw Eq. 38. Default
+        True. docs/tuning.md#whitened
+    max_features : int
+        Features per frame in stage one, spread over the image
+        (:mod:`vgraph.feature_selection`). Default 400. docs/tuning.md#max_features
+    max_wind_features : int
+        Features of largest translational flow per frame in stage two. Default 200.
+    min_features : int
+        Below this many usable features a frame has no feature factors (``prior_only``).
+        Default 5 (five unknowns per frame).
+    layout : {"frame", "feature"}
+        One vectorised factor per frame, or one ``CustomFactor`` per feature (slower; the same
+        linearisation). Default "frame".
+    initial_rate_sigma : float
+        Weak prior on the first frame's rates (and on a frame solved alone), rad/s. Default 3.
+    initial_angle_sigma : float
+        Weak prior on the first frame's wind-axis angles, rad. Default 0.5.
+    max_iterations : int
+        Levenberg-Marquardt iterations of the smoother (and of a frame solved alone). Default 50.
+    relinearize_threshold : float
+        iSAM2's relinearisation threshold, tangent-space units of every key. Default 0.01.
+    isam2_iterations : int
+        iSAM2 updates per frame (the extra ones relinearise and iterate further). Default 1.
+    use_frame_solver : bool
+        Offer the per-frame J3 solve as a candidate initial value of each frame (the candidate
+        of least robust cost wins); the noise estimate uses J3 either way. Default True.
+    max_wind_sigma_rad : float
+        Frames whose alpha or beta sigma exceeds this get status ``no_parallax`` (angles NaN).
+        Default the per-frame solver's ``MAX_WIND_SIGMA_RAD`` (3.5 deg); ``inf``: never.
+    min_parallax_snr : float
+        Stage two keeps a feature only if its translational flow is at least this many of its
+        residual sigmas. Default 4. docs/tuning.md#min_parallax_snr
+    min_wind_features : int
+        Fewer parallax features than this: no flow-line factors, status ``no_parallax``.
+        Default 5.
+    valley_search_deg : float or None
+        Pitch offset of the valley search's starts, deg (0: off). Default None: 12 offline
+        (:data:`DEFAULT_VALLEY_SEARCH_DEG`), 0 for the fixed-lag smoother.
+        docs/tuning.md#valley_search_deg
+    """
+
+    pixel_noise_px: float | None = None
+    rate_psd: float = 3e-3
+    wind_angle_psd: float = 1e-3
+    direction_psd: float = 3e-3
+    robust_kernel: str | None = "huber"
+    robust_threshold: float = 2.0
+    whitened: bool = True
+    max_features: int = 400
+    max_wind_features: int = 200
+    min_features: int = 5
+    layout: str = "frame"
+    initial_rate_sigma: float = 3.0
+    initial_angle_sigma: float = 0.5
+    max_iterations: int = 50
+    relinearize_threshold: float = 0.01
+    isam2_iterations: int = 1
+    use_frame_solver: bool = True
+    max_wind_sigma_rad: float = MAX_WIND_SIGMA_RAD
+    min_parallax_snr: float = 4.0
+    min_wind_features: int = 5
+    valley_search_deg: float | None = None
+
+    def __post_init__(self):
+        if self.pixel_noise_px is not None and not (np.isfinite(self.pixel_noise_px)
+                                                    and self.pixel_noise_px > 0):
+            raise ValueError(f"GraphParameters.pixel_noise_px must be positive and finite or "
+                             f"None, got {self.pixel_noise_px!r}")
+        if not (np.isfinite(self.min_parallax_snr) and self.min_parallax_snr >= 0):
+            raise ValueError(f"GraphParameters.min_parallax_snr must be non-negative and "
+                             f"finite, got {self.min_parallax_snr!r}")
+        if int(self.min_wind_features) != self.min_wind_features or self.min_wind_features < 2:
+            raise ValueError(f"GraphParameters.min_wind_features must be an integer >= 2, "
+                             f"got {self.min_wind_features!r}")
+        if self.valley_search_deg is not None and not 0 <= self.valley_search_deg < 45:
+            raise ValueError(f"GraphParameters.valley_search_deg must be None or in [0, 45) "
+                             f"deg, got {self.valley_search_deg!r}")
+        if not (self.max_wind_sigma_rad > 0):  # inf allowed: never no_parallax
+            raise ValueError(f"GraphParameters.max_wind_sigma_rad must be positive, "
+                             f"got {self.max_wind_sigma_rad!r}")
+        for name in ("rate_psd", "wind_angle_psd", "direction_psd", "robust_threshold",
+                     "initial_rate_sigma", "initial_angle_sigma", "relinearize_threshold"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"GraphParameters.{name} must be positive and finite, "
+                                 f"got {value!r}")
+        for name in ("max_features", "max_wind_features", "max_iterations", "isam2_iterations"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"GraphParameters.{name} must be a positive integer, "
+                                 f"got {value!r}")
+        if int(self.min_features) != self.min_features or self.min_features < 5:
+            raise ValueError(f"GraphParameters.min_features must be an integer >= 5 (five "
+                             f"unknowns per frame), got {self.min_features!r}")
+        if self.robust_kernel not in (None,) + ROBUST_KERNELS:
+            raise ValueError(f"GraphParameters.robust_kernel must be one of {ROBUST_KERNELS} "
+                             f"or None, got {self.robust_kernel!r}")
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"GraphParameters.layout must be one of {LAYOUTS}, "
+                             f"got {self.layout!r}")

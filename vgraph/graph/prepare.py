@@ -1,0 +1,128 @@
+"""A log as the factor graph reads it: flows checked, cleaned and thinned, and its flow noise."""
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from vgraph.datasets.camera import CameraModel
+from vgraph.feature_selection import select_features
+from vgraph.flow import FrameFlow
+
+from .initial import solve_frame
+from .noise import estimated_flow_noise, pixels_per_flow
+from .parameters import DEFAULT_VALLEY_SEARCH_DEG, FALLBACK_PIXEL_NOISE_PX, GraphParameters
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedFrame:
+    """One flow with the features the graph uses.
+
+    Attributes
+    ----------
+    k : int
+        Index of the flow in the log.
+    t_s : float
+        Time, s.
+    flow : FrameFlow
+        Finite features, thinned to ``max_features`` where the frame is ``ok``.
+    ok : bool
+        At least ``min_features`` usable features: the frame has feature factors.
+    R_body_paper : array, shape (3, 3)
+        The camera's paper axes in body axes.
+    """
+
+    k: int
+    t_s: float
+    flow: FrameFlow
+    ok: bool
+    R_body_paper: np.ndarray = field(repr=False)
+
+    @cached_property
+    def j3_guess(self):
+        """(omega_body, t_cam) of the per-frame J3 solve, or None
+        (:func:`vgraph.graph.initial.solve_frame`); solved once: the noise estimate and the
+        initial guess both need it."""
+        return solve_frame(self)
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedLog:
+    """Everything the stages read about a log, fixed for the run.
+
+    Attributes
+    ----------
+    frames : tuple of PreparedFrame
+    R_body_paper : array, shape (3, 3)
+    dt_s : array, shape (K,)
+        Interval to the previous flow, s; ``dt_s[0]`` the log's median interval.
+    focal_px : float
+        Mean of the camera's ``fx`` and ``fy``, px.
+    sigma_flow : float
+        Flow noise, 1/s: given, estimated from the whole log, or (causal run, not given) the
+        fallback until the run estimates it (:class:`vgraph.graph.noise.CausalFlowNoise`).
+    valley_search_deg : float
+        ``params.valley_search_deg`` resolved for the mode, deg.
+    params : GraphParameters
+    """
+
+    frames: tuple
+    R_body_paper: np.ndarray
+    dt_s: np.ndarray
+    focal_px: float
+    sigma_flow: float
+    valley_search_deg: float
+    params: GraphParameters
+
+
+def validate_flows(flows, camera):
+    """``(list of flows, times (K,))``, or TypeError / ValueError for what the graph cannot use."""
+    flows = list(flows)
+    if not flows:
+        raise ValueError("no flows to estimate from")
+    if not all(isinstance(f, FrameFlow) for f in flows):
+        raise TypeError("flows must be a sequence of vgraph.flow.FrameFlow")
+    if not isinstance(camera, CameraModel):
+        raise TypeError(f"camera must be a vgraph.datasets.camera.CameraModel, "
+                        f"got {type(camera).__name__}")
+    t = np.array([f.t_s for f in flows], dtype=float)
+    if not np.all(np.isfinite(t)):
+        raise ValueError("flow times t_s must be finite")
+    if len(t) > 1 and not np.all(np.diff(t) > 0):
+        raise ValueError("flow times t_s must be strictly increasing")
+    return flows, t
+
+
+def prepare_log(flows, camera, params, causal=False):
+    """The :class:`PreparedLog` of ``flows`` seen by ``camera``.
+
+    Non-finite features are dropped; frames with at least ``min_features`` left are thinned to
+    ``max_features``. Unless ``params.pixel_noise_px`` is given the flow noise is estimated from
+    the whole log (:func:`vgraph.graph.noise.estimated_flow_noise`); a ``causal`` run cannot see
+    the whole log and starts from :data:`FALLBACK_PIXEL_NOISE_PX` instead.
+    """
+    flows, t = validate_flows(flows, camera)
+    # The tracker's frame interval: flows normally come one per frame.
+    dt_nominal = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / 30.0
+    focal = 0.5 * (float(camera.fx) + float(camera.fy))
+    dt = np.concatenate([[dt_nominal], np.diff(t)])
+    R = camera.R_body_paper
+    frames = []
+    for k, flow in enumerate(flows):
+        usable = flow.finite()
+        ok = len(usable) >= params.min_features
+        if ok:
+            usable = usable.subset(select_features(usable, params.max_features))
+        frames.append(PreparedFrame(k, float(flow.t_s), usable, ok, R))
+    px_per_flow = pixels_per_flow(focal, dt_nominal)
+    if params.pixel_noise_px is None and causal:
+        # The first frame alone would not do: its flow is a one-sided difference, twice as
+        # noisy (docs/tuning.md#pixel_noise_px).
+        sigma_flow = FALLBACK_PIXEL_NOISE_PX / px_per_flow
+    elif params.pixel_noise_px is None:
+        sigma_flow = estimated_flow_noise(frames, px_per_flow, params)
+    else:
+        sigma_flow = params.pixel_noise_px / px_per_flow
+    search = params.valley_search_deg
+    if search is None:
+        search = 0.0 if causal else DEFAULT_VALLEY_SEARCH_DEG
+    return PreparedLog(tuple(frames), R, dt, focal, sigma_flow, float(search), params)

@@ -1,0 +1,85 @@
+"""Stage one: body rates and translation direction per frame (Eq. 38 over the frames).
+
+Per frame ``k`` a ``Vector3`` key ``W(k)`` (body rates p, q, r, rad/s) and, if the frame has
+features, a ``Unit3`` key ``T(k)`` (translation direction, paper camera axes). Every selected
+feature gives an Eq. 38 factor over both (:mod:`vgraph.factors.gtsam_factors`); the rates and
+the directions are chained by random walks (:mod:`vgraph.graph.priors`).
+"""
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import T, W
+
+from vgraph.factors import gtsam_factors as gf
+
+from .initial import initial_guess, nominal_direction
+from .priors import chain_start, direction_walk, rate_walk
+
+
+def rates_factors(frame, params, sigma_flow, t_ref):
+    """Stage-one feature factors of one frame (list).
+
+    ``sigma_flow``: flow noise, 1/s (the whitened residual's sigma); the raw residual uses one
+    sigma per frame at the direction ``t_ref``
+    (:func:`~vgraph.factors.gtsam_factors.raw_residual_sigma`).
+    """
+    f, R = frame.flow, frame.R_body_paper
+    sigma = (sigma_flow if params.whitened
+             else gf.raw_residual_sigma(f.mu, f.nu, t_ref, sigma_flow))
+    if params.layout == "frame":
+        return [gf.rates_foe_frame_factor(W(frame.k), T(frame.k), f.mu, f.nu, f.mu_dot, f.nu_dot,
+                                          R, sigma, params.robust_kernel,
+                                          params.robust_threshold, params.whitened)]
+    noise = gf.noise_model(sigma, params.robust_kernel, params.robust_threshold)
+    return [gf.rates_foe_factor(W(frame.k), T(frame.k), f.mu[i], f.nu[i], f.mu_dot[i],
+                                f.nu_dot[i], R, noise, params.whitened) for i in range(len(f))]
+
+
+class RateStage:
+    """Builds stage one's factors and initial values frame by frame, in frame order.
+
+    Parameters
+    ----------
+    log : vgraph.graph.prepare.PreparedLog
+
+    Attributes
+    ----------
+    previous : (omega_body, t_cam)
+        Where the next frame starts if no better candidate: the last frame's guess, or its
+        estimate once :meth:`update_previous` has been called.
+    """
+
+    def __init__(self, log):
+        self.log = log
+        self.previous = (np.zeros(3), nominal_direction(log.R_body_paper))
+        self.last_direction_k = None
+
+    def frame(self, k, sigma_flow, max_direction_gap_s=np.inf):
+        """(graph, values, keys) adding frame ``k`` with flow noise ``sigma_flow`` (1/s).
+
+        The direction walk links ``T(k)`` to the last frame with features only if that frame
+        is less than ``max_direction_gap_s`` earlier.
+        """
+        log, frame = self.log, self.log.frames[k]
+        p = log.params
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        omega0, t0 = initial_guess(frame, log, sigma_flow, self.previous,
+                                   first=self.last_direction_k is None)
+        values.insert(W(k), omega0)
+        keys = [W(k)]
+        graph.add(chain_start(W(k), omega0, p.initial_rate_sigma) if k == 0
+                  else rate_walk(k, log))
+        if frame.ok:
+            values.insert(T(k), gtsam.Unit3(t0))
+            keys.append(T(k))
+            for factor in rates_factors(frame, p, sigma_flow, t0):
+                graph.add(factor)
+            j = self.last_direction_k
+            if j is not None and frame.t_s - log.frames[j].t_s < max_direction_gap_s:
+                graph.add(direction_walk(j, k, log))
+            self.last_direction_k = k
+        self.previous = (omega0, t0)
+        return graph, values, keys
+
+    def update_previous(self, omega_body, t_cam):
+        """Next frame's fallback initial values: the latest estimate."""
+        self.previous = (np.asarray(omega_body, float), np.asarray(t_cam, float))
