@@ -21,7 +21,7 @@ change within 0.5 s, uniform +-0.5 px pixel noise as in the paper.
 (``vgraph.frame_solvers.solve_log``), the default smoother and the fixed-lag smoother, RMS of
 p, q, r (deg/s, every frame) and alpha, beta (deg, frames with a finite estimate; ``@J3`` on the
 frames where J3 reports them), RMS of error / sigma, and CPU seconds. ``--flight-sweep`` adds the
-paper flight's sweep of the spectral densities behind the defaults.
+paper flight's sweeps behind the defaults (docs/tuning.md#factor-graph).
 
 Synthetic flows are made directly from the flow model (Eqs. 15a-15b) at random image points and
 depths, with the pixel noise carried through central differences, so logs of any size build
@@ -376,9 +376,17 @@ def flights(args):
                                     ("wind_angle_psd", (1e-4, 1e-3, 1e-2, 1e-1)),
                                     ("direction_psd", (1e-4, 1e-3, 3e-3, 1e-2, 1e-1, 1.0)),
                                     ("robust_threshold", (1.345, 3.0)),
-                                    ("max_features", (100, 2000))):
+                                    ("max_features", (100, 2000)),
+                                    ("valley_search_deg", (0.0, 15.0, 20.0, 25.0, 30.0)),
+                                    ("pixel_noise_px", (0.3,))):
                     runs += [(f"smoother {key}={v:g}", SmootherEstimator(**{key: v}))
                              for v in values]
+                # the parallax gate without the valley search; the valley search causally
+                runs += [(f"smoother min_parallax_snr={v:g} no valley search",
+                          SmootherEstimator(min_parallax_snr=v, valley_search_deg=0.0))
+                         for v in (0.0, 2.0, 3.0, 4.0)]
+                runs.append((f"fixed-lag {args.lag:g} s valley_search_deg=20",
+                             FixedLagEstimator(lag_s=args.lag, valley_search_deg=20.0)))
             for tag, est in runs:
                 t0 = time.perf_counter()
                 cols = estimates_to_columns(est.estimate(flows, cam))

@@ -95,7 +95,7 @@ def valley_candidates(frame, log, sigma_flow, omega, t):
     sigmas) Eq. 38 has a second valley: pitch rate traded against alpha. Kept: solutions between
     half and twice the step from ``t``; nearer ones are ``t``'s own valley (taking them would
     swap the chain's start for the frame's noisier robust optimum), farther ones the frame's
-    degenerate far-off-image FOEs. docs/tuning.md#valley_search_deg
+    degenerate far-off-image FOEs. docs/tuning.md#graphparametersvalley_search_deg
 
     Returns
     -------

@@ -54,27 +54,31 @@ class GraphParameters:
     ----------
     pixel_noise_px : float or None
         Std of a tracked feature's position, px per axis (uniform +-0.5 px: 0.29 px). Default
-        None: estimated from the log (:mod:`vgraph.graph.noise`). docs/tuning.md#pixel_noise_px
+        None: estimated from the log (:mod:`vgraph.graph.noise`).
+        docs/tuning.md#graphparameterspixel_noise_px
     rate_psd : float
         Body angular-acceleration spectral density, rad^2/s^3: the rates' random walk has
-        ``sigma = sqrt(rate_psd * dt)`` per step. Default 3e-3. docs/tuning.md#rate_psd
+        ``sigma = sqrt(rate_psd * dt)`` per step. Default 3e-3.
+        docs/tuning.md#graphparametersrate_psd
     wind_angle_psd : float
         Spectral density of the (alpha, beta) random walk of stage two, rad^2/s. Default 1e-3.
-        docs/tuning.md#wind_angle_psd
+        docs/tuning.md#graphparameterswind_angle_psd
     direction_psd : float
         Spectral density of stage one's translation-direction walk, rad^2/s; also sets how far
         the direction trades against the rates at weak parallax. Default 3e-3.
-        docs/tuning.md#direction_psd
+        docs/tuning.md#graphparametersdirection_psd
     robust_kernel : {"huber", "cauchy"} or None
-        Kernel on every feature's residual. Default "huber". docs/tuning.md#robust_kernel
+        Kernel on every feature's residual. Default "huber".
+        docs/tuning.md#graphparametersrobust_kernel
     robust_threshold : float
-        Kernel threshold, residual sigmas. Default 2.0. docs/tuning.md#robust_threshold
+        Kernel threshold, residual sigmas. Default 2.0.
+        docs/tuning.md#graphparametersrobust_threshold
     whitened : bool
         Whitened residual (perpendicular translational flow, 1/s) or the raw Eq. 38. Default
-        True. docs/tuning.md#whitened
+        True. docs/tuning.md#graphparameterswhitened
     max_features : int
         Features per frame in stage one, spread over the image
-        (:mod:`vgraph.feature_selection`). Default 400. docs/tuning.md#max_features
+        (:mod:`vgraph.feature_selection`). Default 400. docs/tuning.md#graphparametersmax_features
     max_wind_features : int
         Features of largest translational flow per frame in stage two. Default 200.
     min_features : int
@@ -101,14 +105,14 @@ class GraphParameters:
         Default the per-frame solver's ``MAX_WIND_SIGMA_RAD`` (3.5 deg); ``inf``: never.
     min_parallax_snr : float
         Stage two keeps a feature only if its translational flow is at least this many of its
-        residual sigmas. Default 4. docs/tuning.md#min_parallax_snr
+        residual sigmas. Default 4. docs/tuning.md#graphparametersmin_parallax_snr
     min_wind_features : int
         Fewer parallax features than this: no flow-line factors, status ``no_parallax``.
         Default 5.
     valley_search_deg : float or None
         Pitch offset of the valley search's starts, deg (0: off). Default None: 12 offline
         (:data:`DEFAULT_VALLEY_SEARCH_DEG`), 0 for the fixed-lag smoother.
-        docs/tuning.md#valley_search_deg
+        docs/tuning.md#graphparametersvalley_search_deg
     """
 
     pixel_noise_px: float | None = None

@@ -116,7 +116,7 @@ def prepare_log(flows, camera, params, causal=False):
     px_per_flow = pixels_per_flow(focal, dt_nominal)
     if params.pixel_noise_px is None and causal:
         # The first frame alone would not do: its flow is a one-sided difference, twice as
-        # noisy (docs/tuning.md#pixel_noise_px).
+        # noisy (docs/tuning.md#graphparameterspixel_noise_px).
         sigma_flow = FALLBACK_PIXEL_NOISE_PX / px_per_flow
     elif params.pixel_noise_px is None:
         sigma_flow = estimated_flow_noise(frames, px_per_flow, params)
