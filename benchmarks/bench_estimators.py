@@ -32,7 +32,6 @@ Usage: ``python benchmarks/bench_estimators.py [--frames 600 --features 100 --lo
 [--skip-speed]``
 """
 import argparse
-import importlib.util
 import sys
 import time
 
