@@ -34,9 +34,13 @@ def test_wheel_installs_everything_inside_the_vgraph_namespace(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     top = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert top == {"vgraph"}
-    for module in ("vgraph/factors/foe_residual.py", "vgraph/datasets/flightlog.py",
-                   "vgraph/datasets/scenarios/paper.yaml"):
-        assert module in names
+    # every module of the three folders, at its installed place (a package missing from
+    # pyproject's list would be left out silently)
+    installed = {"vgraph": "vgraph", "factors": "vgraph/factors", "datasets": "vgraph/datasets"}
+    for folder, target in installed.items():
+        for path in (ROOT / folder).rglob("*.py"):
+            assert f"{target}/{path.relative_to(ROOT / folder).as_posix()}" in names
+    assert "vgraph/datasets/scenarios/paper.yaml" in names
 
 
 def test_installed_packages_import_from_outside_the_checkout(tmp_path):
