@@ -23,7 +23,7 @@ import numpy as np
 from .flow_model import rotational_flow_matrix
 
 
-def translational_flow_estimate(mu, nu, mu_dot, nu_dot, omega):
+def translational_flow_estimate(mu, nu, mu_dot, nu_dot, omega, A=None):
     """Measured flow minus the rotational flow of ``omega`` (Eqs. 37a-37b).
 
     Parameters
@@ -32,6 +32,9 @@ def translational_flow_estimate(mu, nu, mu_dot, nu_dot, omega):
         Feature positions and flow, paper image axes.
     omega : array, shape (3,)
         Angular rate, paper camera axes, rad/s.
+    A : array, shape (N, 2, 3), optional
+        :func:`vgraph.factors.flow_model.rotational_flow_matrix` of the features, if already
+        built (a solver evaluating many ``omega`` on one frame builds it once).
 
     Returns
     -------
@@ -39,12 +42,13 @@ def translational_flow_estimate(mu, nu, mu_dot, nu_dot, omega):
     A : array, shape (N, 2, 3)
         Rotational-flow matrix (so ``d(mu_T, nu_T)/d omega = -A``).
     """
-    A = rotational_flow_matrix(mu, nu)
-    rot = A @ np.asarray(omega, dtype=float)
+    A = rotational_flow_matrix(mu, nu) if A is None else A
+    # one (2N, 3) product: the numbers of A @ omega without N stacked 2 x 3 products
+    rot = (A.reshape(-1, 3) @ np.asarray(omega, dtype=float)).reshape(-1, 2)
     return mu_dot - rot[:, 0], nu_dot - rot[:, 1], A
 
 
-def foe_residual(mu, nu, mu_dot, nu_dot, omega, t, H=None, whiten=False):
+def foe_residual(mu, nu, mu_dot, nu_dot, omega, t, H=None, whiten=False, A=None):
     """FOE collinearity residual of every feature (Eq. 38, homogeneous form).
 
     Parameters
@@ -60,13 +64,16 @@ def foe_residual(mu, nu, mu_dot, nu_dot, omega, t, H=None, whiten=False):
         shape (N, 3).
     whiten : bool
         Divide each residual by ``|(mu t3 - t1, nu t3 - t2)|`` (see the module docstring).
+    A : array, shape (N, 2, 3), optional
+        The features' rotational-flow matrix, if already built
+        (:func:`translational_flow_estimate`).
 
     Returns
     -------
     e : array, shape (N,)
     """
     t1, t2, t3 = np.asarray(t, dtype=float)
-    a, b, A = translational_flow_estimate(mu, nu, mu_dot, nu_dot, omega)
+    a, b, A = translational_flow_estimate(mu, nu, mu_dot, nu_dot, omega, A)
     g1 = mu * t3 - t1
     g2 = nu * t3 - t2
     e = a * g2 - b * g1
@@ -89,13 +96,13 @@ def foe_residual(mu, nu, mu_dot, nu_dot, omega, t, H=None, whiten=False):
     return ew
 
 
-def expansion(mu, nu, mu_dot, nu_dot, omega, t):
+def expansion(mu, nu, mu_dot, nu_dot, omega, t, A=None):
     """Radial component of translational flow away from the FOE of ``t``, per feature.
 
     Positive when features stream away from the FOE, as they must for ``t`` pointing along the
     velocity (``u/d > 0``); the mirror solution ``-t`` gives the same Eq. 38 cost but negative
-    expansion. Shape (N,).
+    expansion. Shape (N,). ``A`` (N, 2, 3): the rotational-flow matrix, if already built.
     """
     t1, t2, t3 = np.asarray(t, dtype=float)
-    a, b, _ = translational_flow_estimate(mu, nu, mu_dot, nu_dot, omega)
+    a, b, _ = translational_flow_estimate(mu, nu, mu_dot, nu_dot, omega, A)
     return a * (mu * t3 - t1) + b * (nu * t3 - t2)

@@ -1,10 +1,11 @@
-"""Eq. 38 residual: zero at the truth, its relation to J2's e2, Jacobians vs numerical derivatives."""
+"""Eq. 38 residual: zero at the truth, its relation to J2's e2, Jacobians vs numerical
+derivatives, the rotational-flow matrix passed in."""
 import numpy as np
 import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22
 
 from vgraph.factors import flow_model as fm
-from vgraph.factors.foe_residual import expansion, foe_residual
+from vgraph.factors.foe_residual import expansion, foe_residual, translational_flow_estimate
 
 
 def _frame(rng, n=40):
@@ -72,3 +73,29 @@ def test_whitened_residual_is_finite_for_a_feature_on_the_foe():
     with np.errstate(all="raise"):
         e = foe_residual(mu, nu, mu_dot, nu_dot, omega, V, H=H, whiten=True)
     assert np.all(np.isfinite(e)) and np.all(np.isfinite(H[0])) and np.all(np.isfinite(H[1]))
+
+
+@pytest.mark.parametrize("whiten", [False, True])
+def test_given_rotational_flow_matrix_changes_nothing(whiten):
+    """Passing the features' rotational-flow matrix ``A`` gives exactly (bit for bit) what
+    building it inside does, residuals, Jacobians, expansion and translational flow alike, and
+    ``A @ omega`` is the rotational flow."""
+    rng = np.random.default_rng(5)
+    mu, nu, mu_dot, nu_dot, omega, V = _frame(rng)
+    A = fm.rotational_flow_matrix(mu, nu)
+    H, H_A = [None, None], [None, None]
+    e = foe_residual(mu, nu, mu_dot, nu_dot, omega, V, H=H, whiten=whiten)
+    e_A = foe_residual(mu, nu, mu_dot, nu_dot, omega, V, H=H_A, whiten=whiten, A=A)
+    np.testing.assert_array_equal(e_A, e)
+    np.testing.assert_array_equal(H_A[0], H[0])
+    np.testing.assert_array_equal(H_A[1], H[1])
+    np.testing.assert_array_equal(expansion(mu, nu, mu_dot, nu_dot, omega, V, A=A),
+                                  expansion(mu, nu, mu_dot, nu_dot, omega, V))
+    mu_T, nu_T, A_out = translational_flow_estimate(mu, nu, mu_dot, nu_dot, omega, A)
+    assert A_out is A
+    ref = translational_flow_estimate(mu, nu, mu_dot, nu_dot, omega)
+    np.testing.assert_array_equal(mu_T, ref[0])
+    np.testing.assert_array_equal(nu_T, ref[1])
+    mu_R, nu_R = fm.rotational_flow(mu, nu, omega)
+    np.testing.assert_allclose(mu_dot - mu_T, mu_R, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(nu_dot - nu_T, nu_R, rtol=1e-13, atol=1e-15)
