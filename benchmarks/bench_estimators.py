@@ -208,7 +208,7 @@ def callback_cost(camera, n=200, repeats=20):
 
 def j3_time(flows, camera):
     """Median seconds of the whole per-frame J3 solve (rates, FOE, parallax step, sigmas)."""
-    from vgraph.frame_solvers import solve_frame
+    from vgraph.frame import solve_frame
     times = []
     for flow in flows:
         t0 = time.perf_counter()
@@ -367,7 +367,7 @@ def _flight_line(tag, columns, truth, cpu, j3_ok=None):
 
 
 def flights(args):
-    from vgraph.frame_solvers import solve_log
+    from vgraph.frame import solve_log
     from vgraph.results import estimates_to_columns
 
     print("--- simulated flights: RMS p q r deg/s | alpha beta deg (finite frames); err/sigma "

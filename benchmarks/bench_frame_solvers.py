@@ -23,13 +23,14 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 import argparse  # noqa: E402
+import importlib  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from vgraph.factors import flow_model as fm  # noqa: E402
 from vgraph.factors import frames  # noqa: E402
-from vgraph import frame_solvers as fs  # noqa: E402
+from vgraph import frame as fs  # noqa: E402
 from vgraph.flow import FrameFlow  # noqa: E402
 from vgraph.results import Status  # noqa: E402
 
@@ -64,10 +65,13 @@ def time_method(flows, R, method):
     return times, statuses
 
 
-#: J3's steps timed by ``--breakdown``: (module, function name).
-_J3_STEPS = (("fs", "_solve_j3_step1"), ("fs", "levenberg_marquardt_normal"),
-             ("fs", "levenberg_marquardt"), ("fs", "_linear_response"), ("fs", "fit_foe"),
-             ("fs", "_add_uncertainty"), ("fs", "foe_sensitivity"), ("fs", "_wind_sigma_bound"))
+#: J3's steps timed by ``--breakdown``: (the module that calls it, function name).
+_J3_STEPS = (("vgraph.frame.j3", "solve_j3_step1"),
+             ("vgraph.frame.j3", "levenberg_marquardt_normal"),
+             ("vgraph.frame.j3", "levenberg_marquardt"), ("vgraph.frame.j3", "linear_response"),
+             ("vgraph.frame.solve", "fit_foe"), ("vgraph.frame.solve", "add_uncertainty"),
+             ("vgraph.frame.uncertainty", "foe_sensitivity"),
+             ("vgraph.frame.uncertainty", "wind_sigma_bound"))
 
 
 def breakdown(flows, R):
@@ -84,17 +88,18 @@ def breakdown(flows, R):
                 spent[name] = spent.get(name, 0.0) + time.perf_counter() - t0
         return wrapper
 
-    for _, name in _J3_STEPS:
-        originals[name] = getattr(fs, name)
-        setattr(fs, name, timed(name, originals[name]))
+    for module, name in _J3_STEPS:
+        mod = importlib.import_module(module)
+        originals[module, name] = getattr(mod, name)
+        setattr(mod, name, timed(name, originals[module, name]))
     try:
         t0 = time.perf_counter()
         for f in flows:
             fs.solve_frame(f, R, "j3")
         total = time.perf_counter() - t0
     finally:
-        for name, func in originals.items():
-            setattr(fs, name, func)
+        for (module, name), func in originals.items():
+            setattr(importlib.import_module(module), name, func)
     print(f"J3 breakdown (mean per frame, wrapped): all {1e3 * total / len(flows):.3f} ms")
     for _, name in _J3_STEPS:
         print(f"  {name:28s} {1e3 * spent.get(name, 0.0) / len(flows):.3f} ms")

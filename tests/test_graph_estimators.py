@@ -8,7 +8,7 @@ from vgraph.factors import flow_model as fm
 from vgraph.factors import frames
 from vgraph import graph_estimators as ge
 from vgraph.flow import FrameFlow
-from vgraph.frame_solvers import solve_j3_rates
+from vgraph.frame import solve_j3_rates
 from vgraph.results import Status
 
 FPS = 30.0

@@ -14,7 +14,7 @@ import pytest
 
 from vgraph.datasets.simulate import simulate_logs
 from vgraph.flow import log_flows
-from vgraph.frame_solvers import solve_log
+from vgraph.frame import solve_log
 from vgraph.graph_estimators import SmootherEstimator
 from vgraph.results import estimates_to_columns
 

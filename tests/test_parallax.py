@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vgraph.factors import flow_model as fm
-from vgraph.parallax import fit_foe, foe_sensitivity, symmetric_eig2, tangent_basis
+from vgraph.frame.parallax import fit_foe, foe_sensitivity, symmetric_eig2, tangent_basis
 
 
 def _translational(rng, t, n=60, noise=0.0):

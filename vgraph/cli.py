@@ -3,7 +3,7 @@ import argparse
 import sys
 from collections import Counter
 
-from vgraph.frame_solvers import METHODS
+from vgraph.frame import METHODS
 from vgraph.pipeline import MODES
 
 

@@ -53,7 +53,7 @@ def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_f
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     if mode == "frame":
-        from vgraph.frame_solvers import solve_log
+        from vgraph.frame import solve_log
 
         return solve_log(flows, camera, method, max_features=max_features, progress=progress)
     if method != "j3":

@@ -53,28 +53,31 @@ def _gradient_small(cost, g, H, gtol):
 
 
 try:
-    # the gufunc behind np.linalg.solve: its Python wrapper's checks cost ~3 us of the ~4 us a
-    # 5 x 5 solve takes, and LM solves two or more per iteration. numpy-private, hence probed
-    # here; ``_solve1 is None`` then means none of the three is used (plain np.linalg instead;
-    # test_least_squares_without_numpy_gufuncs, test_solve_small_matches_numpy_solve)
+    # the gufuncs behind np.linalg.solve and eigh: their Python wrappers' checks cost most of a
+    # tiny solve (docs/tuning.md#per-frame-solvers), and LM solves two or more per iteration.
+    # numpy-private, hence probed here (test_least_squares_without_numpy_gufuncs,
+    # test_solve_small_matches_numpy_solve)
     from numpy.linalg._umath_linalg import eigh_lo as _eigh_lo, solve as _solve, solve1 as _solve1
     _solve1(np.eye(2), np.ones(2), signature="dd->d")
     _solve(np.eye(2), np.ones((2, 1)), signature="dd->d")
     _eigh_lo(np.eye(2), signature="d->dd")
+    #: True when numpy's linalg gufuncs were found and :func:`solve_small`, :func:`eigh_small`
+    #: call them; False: plain ``np.linalg`` (set it False to use that path anyway).
+    USE_GUFUNCS = True
 except (ImportError, AttributeError, TypeError):  # pragma: no cover - other numpy versions
-    _solve1 = None
+    USE_GUFUNCS = False
 
 
 def solve_small(a, b):
     """``np.linalg.solve(a, b)`` for small systems, NaN where ``a`` is singular.
 
     Same LAPACK routine and result as :func:`numpy.linalg.solve` (``a`` (..., n, n); ``b``
-    (n,) a vector, else (..., n, k)), without its ~3 us of per-call checks; a singular system
+    (n,) a vector, else (..., n, k)), without its per-call checks; a singular system
     gives NaNs (that system only, in a stack; the whole stack where numpy lacks the gufuncs)
     instead of ``LinAlgError``: call it inside ``np.errstate(invalid="ignore")`` to keep that
     quiet.
     """
-    if _solve1 is not None:
+    if USE_GUFUNCS:
         if np.ndim(b) == 1:
             return _solve1(a, b, signature="dd->d")
         return _solve(a, b, signature="dd->d")
@@ -89,10 +92,10 @@ def solve_small(a, b):
 
 def eigh_small(a):
     """``np.linalg.eigh(a)`` (lower triangle; ascending eigenvalues, eigenvectors in columns)
-    for small symmetric ``a`` (..., n, n), without its ~3 us of per-call checks; NaN where
+    for small symmetric ``a`` (..., n, n), without its per-call checks; NaN where
     LAPACK does not converge (call it inside ``np.errstate(invalid="ignore")`` to keep that
     quiet) instead of ``LinAlgError``."""
-    if _solve1 is not None:
+    if USE_GUFUNCS:
         return _eigh_lo(a, signature="d->dd")
     try:
         return np.linalg.eigh(a)

@@ -39,7 +39,8 @@ PLANE_MIN_T3 = 0.05
 
 _EYE2 = np.eye(2)
 _EYE32 = np.eye(3)[:, :2]
-_WEIGHTS = ("parallax2", "inverse_variance", "parallax", "uniform")
+#: The named weight functions of :func:`fit_foe` (see the module docstring).
+WEIGHTS = ("parallax2", "inverse_variance", "parallax", "uniform")
 
 
 def _keep_count(n, keep):
@@ -73,7 +74,15 @@ def _weights(weight, p):
         return p.copy()
     if weight == "uniform":
         return np.ones_like(p)
-    raise ValueError(f"weight must be one of {_WEIGHTS} or a callable, got {weight!r}")
+    raise ValueError(f"weight must be one of {WEIGHTS} or a callable, got {weight!r}")
+
+
+def check_fit_options(keep, weight):
+    """Raise the ``ValueError`` :func:`fit_foe` would for a ``keep`` or ``weight`` it does not
+    take, before any flow is at hand."""
+    _keep_count(1, keep)
+    if not callable(weight) and weight not in WEIGHTS:
+        raise ValueError(f"weight must be one of {WEIGHTS} or a callable, got {weight!r}")
 
 
 def _solve_lines(n_lines, w):
@@ -112,9 +121,7 @@ def fit_foe(mu, nu, mu_T, nu_T, keep=0.25, weight="parallax2", min_parallax=1e-6
         Features used, those with the largest parallax ``p = |(mu_T, nu_T)|``: a fraction in
         (0, 1] of them (default a quarter), a count, or None for all; never fewer than five (or
         N). Keeping all with ``"parallax2"`` reproduces J3's step-one FOE exactly (the same cost
-        at fixed rates); on 0.5 px noise, 100 features, depths 30-1500 m, keeping a quarter cut
-        the alpha/beta error by a quarter against keeping all, and ``"inverse_variance"`` by a
-        further tenth.
+        at fixed rates); the default is chosen by measurement: docs/tuning.md#per-frame-solvers.
     weight : str or callable
         Weight of each kept feature's squared FOE-to-line distance, see the module docstring.
     min_parallax : float
@@ -179,8 +186,8 @@ def _no_parallax():
 def tangent_basis(t):
     """Orthonormal basis, shape (3, 2), of the plane perpendicular to the unit vector ``t``."""
     x, y, z = (float(c) for c in t)
-    # t x e_k for the axis e_k along which t is smallest; written out because np.cross costs
-    # ~10 us on 3-vectors and this runs several times per frame
+    # t x e_k for the axis e_k along which t is smallest; written out because np.cross's
+    # per-call overhead dominates on 3-vectors and this runs several times per frame
     ax, ay, az = abs(x), abs(y), abs(z)
     if ax <= ay and ax <= az:
         b1 = (0.0, z, -y)
@@ -198,7 +205,7 @@ def symmetric_eig2(a, b, c):
     """Eigen-decomposition of symmetric 2 x 2 matrices ``[[a, b], [b, c]]`` in closed form.
 
     What :func:`numpy.linalg.eigh` gives (up to the eigenvectors' signs) without its per-call
-    overhead of ~5 us, for the many 2 x 2 information matrices of a frame.
+    overhead, for the many 2 x 2 information matrices of a frame.
 
     Parameters
     ----------
