@@ -3,7 +3,7 @@
 Prints medians from one run:
 
 * the Python cost of one ``CustomFactor`` callback (per-feature factor, linearisation);
-* the whole per-frame J3 solve (``vgraph.frame_solvers.solve_frame``);
+* the whole per-frame J3 solve (``vgraph.frame.solve_frame``);
 * ``smoother`` total over ``--frames`` frames with ``--features`` features each (one factor per
   frame, the default; one per feature over ``--feature-layout-frames`` frames);
 * ``isam2`` total over the same log;
@@ -18,7 +18,7 @@ change within 0.5 s, uniform +-0.5 px pixel noise as in the paper.
 
 ``--flights`` prints the same figures on the simulated flights (``vgraph.datasets.scenario``:
 ``paper``, ``cruise``, ``low-slow``; noise-free and uniform +-0.5 px, seed 0): per-frame J3
-(``vgraph.frame_solvers.solve_log``), the default smoother and the fixed-lag smoother, RMS of
+(``vgraph.frame.solve_log``), the default smoother and the fixed-lag smoother, RMS of
 p, q, r (deg/s, every frame) and alpha, beta (deg, frames with a finite estimate; ``@J3`` on the
 frames where J3 reports them), RMS of error / sigma, and CPU seconds. ``--flight-sweep`` adds the
 paper flight's sweeps behind the defaults (docs/tuning.md#factor-graph).
@@ -207,7 +207,7 @@ def callback_cost(camera, n=200, repeats=20):
 
 def j3_time(flows, camera):
     """Median seconds of the whole per-frame J3 solve (rates, FOE, parallax step, sigmas)."""
-    from vgraph.frame_solvers import solve_frame
+    from vgraph.frame import solve_frame
     times = []
     for flow in flows:
         t0 = time.perf_counter()
@@ -356,7 +356,7 @@ def _flight_line(tag, columns, truth, cpu, j3_ok=None):
 
 
 def flights(args):
-    from vgraph.frame_solvers import solve_log
+    from vgraph.frame import solve_log
     from vgraph.results import estimates_to_columns
 
     print("--- simulated flights: RMS p q r deg/s | alpha beta deg (finite frames); err/sigma "

@@ -7,7 +7,7 @@ from vgraph.datasets.synthetic import camera_mount
 from vgraph.factors import flow_model as fm
 from vgraph.factors import frames
 from vgraph.flow import FrameFlow
-from vgraph.frame_solvers import solve_j3_rates
+from vgraph.frame import solve_j3_rates
 from vgraph.graph import (DEFAULT_VALLEY_SEARCH_DEG, MIN_PIXEL_NOISE_PX, FixedLagEstimator,
                           GraphParameters, IncrementalEstimator, SmootherEstimator,
                           WindAngleStage, initial, prepare_log)

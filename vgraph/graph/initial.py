@@ -12,7 +12,7 @@ from gtsam.symbol_shorthand import T, W
 from vgraph.factors import gtsam_factors as gf
 from vgraph.factors.foe_residual import expansion, foe_residual, translational_flow_estimate
 from vgraph.factors.frames import velocity_direction_from_wind_angles, wind_angles_from_velocity
-from vgraph.frame_solvers import solve_j3_rates
+from vgraph.frame import solve_j3_rates
 
 from .backends import levenberg_marquardt
 from .parameters import REFINE_MEDIAN_LOSS, VALLEY_SEARCH_MAX_SNR

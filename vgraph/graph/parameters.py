@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vgraph.factors.gtsam_factors import ROBUST_KERNELS
-from vgraph.frame_solvers import MAX_WIND_SIGMA_RAD
+from vgraph.frame import MAX_WIND_SIGMA_RAD
 
 #: Factor layouts: one numpy-vectorised factor per frame, or one ``CustomFactor`` per feature.
 LAYOUTS = ("frame", "feature")

@@ -13,7 +13,7 @@ from gtsam.symbol_shorthand import A
 
 from vgraph.factors import gtsam_factors as gf
 from vgraph.factors.foe_residual import translational_flow_estimate
-from vgraph.parallax import fit_foe
+from vgraph.frame import fit_foe
 from vgraph.results import Status
 
 from .initial import direction_of_wind_angles, nominal_direction, wind_angles_of_direction
@@ -29,7 +29,7 @@ def wind_features(frame, params, omega_body):
         The ``max_wind_features`` features of largest translational flow (parallax), with the
         rotational flow of ``omega_body`` removed.
     t_fit : array, shape (3,) or None
-        ``vgraph.parallax.fit_foe``'s inverse-variance direction (paper camera axes), if the
+        ``vgraph.frame.parallax.fit_foe``'s inverse-variance direction (paper camera axes), if the
         fit succeeds.
     """
     f = frame.flow
