@@ -40,12 +40,11 @@ import numpy as np
 from gtsam.symbol_shorthand import T, W
 
 from vgraph.datasets.camera import CameraModel
-from vgraph.factors import flow_model as fm
 from vgraph.factors import frames
 from vgraph.factors import gtsam_factors as gf
-from vgraph.flow import FrameFlow
 from vgraph.graph import FixedLagEstimator, IncrementalEstimator, SmootherEstimator
 from vgraph.results import Status
+from vgraph.synthetic_flow import manoeuvre_flows
 
 FPS = 30.0
 SPEED_M_S = 150.0
@@ -80,56 +79,13 @@ def manoeuvre(t):
 
 def make_flows(n_frames, n_features, camera, noise_px=0.5, outlier_fraction=0.0,
                outlier_px=20.0, seed=0, far_fraction=0.05):
-    """Synthetic flows of :func:`manoeuvre` and their truth.
-
-    Parameters
-    ----------
-    n_frames, n_features : int
-    camera : CameraModel
-    noise_px : float
-        Half-width of uniform position noise, px (each axis, each frame); the flow is the
-        central difference of two noisy positions.
-    outlier_fraction : float
-        Share of features whose flow is off by ``outlier_px`` of one position (random direction).
-    seed : int
-    far_fraction : float
-        Share of features at 2-5 km (background clutter, almost no parallax).
-
-    Returns
-    -------
-    flows : list of FrameFlow
-    truth : dict
-        ``omega`` (F, 3) body rad/s, ``alpha``, ``beta`` (F,) rad.
-    """
-    rng = np.random.default_rng(seed)
-    R, dt, f = camera.R_body_paper, 1.0 / FPS, camera.fx
-    flows, om, al, be = [], [], [], []
-    for k in range(n_frames):
-        t = k * dt
-        omega, alpha, beta = manoeuvre(t)
-        V = SPEED_M_S * frames.velocity_direction_from_wind_angles(alpha, beta)
-        px = rng.uniform([0.0, 0.0], [camera.width, camera.height], (n_features, 2))
-        mu, nu = frames.paper_from_normalised_cv(*camera.normalise(px))
-        depth = np.where(rng.random(n_features) < far_fraction,
-                         rng.uniform(2000.0, 5000.0, n_features),
-                         rng.uniform(30.0, 300.0, n_features))
-        mu_dot, nu_dot = fm.optical_flow(mu, nu, R.T @ omega, R.T @ V, depth)
-        if noise_px > 0:
-            e = rng.uniform(-noise_px, noise_px, (3, 2, n_features)) / f  # at k-1, k, k+1
-            mu, nu = mu + e[1, 0], nu + e[1, 1]
-            mu_dot = mu_dot + (e[2, 0] - e[0, 0]) / (2 * dt)
-            nu_dot = nu_dot + (e[2, 1] - e[0, 1]) / (2 * dt)
-        if outlier_fraction > 0:
-            bad = rng.random(n_features) < outlier_fraction
-            ang = rng.uniform(0.0, 2 * np.pi, n_features)
-            mag = outlier_px / f / (2 * dt)
-            mu_dot = mu_dot + bad * mag * np.cos(ang)
-            nu_dot = nu_dot + bad * mag * np.sin(ang)
-        flows.append(FrameFlow(k, t, np.arange(n_features), mu, nu, mu_dot, nu_dot))
-        om.append(omega)
-        al.append(alpha)
-        be.append(beta)
-    return flows, {"omega": np.array(om), "alpha": np.array(al), "beta": np.array(be)}
+    """Flows of :func:`manoeuvre` at 150 m/s with uniform pixel noise of half-width
+    ``noise_px`` and a share ``far_fraction`` of features at 2-5 km
+    (:func:`vgraph.synthetic_flow.manoeuvre_flows`). Returns (flows, truth: ``omega`` (F, 3)
+    body rad/s, ``alpha``, ``beta`` (F,) rad)."""
+    return manoeuvre_flows(camera, manoeuvre, n_frames, n_features, speed_m_s=SPEED_M_S, fps=FPS,
+                           noise_px=noise_px, noise="uniform", far_fraction=far_fraction,
+                           outlier_fraction=outlier_fraction, outlier_px=outlier_px, seed=seed)
 
 
 def errors(estimates, truth, skip=5):

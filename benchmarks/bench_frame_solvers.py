@@ -28,11 +28,10 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from vgraph.factors import flow_model as fm  # noqa: E402
 from vgraph.factors import frames  # noqa: E402
 from vgraph import frame as fs  # noqa: E402
-from vgraph.flow import FrameFlow  # noqa: E402
 from vgraph.results import Status  # noqa: E402
+from vgraph.synthetic_flow import random_frame  # noqa: E402
 
 SPEED = 150.0
 
@@ -43,14 +42,11 @@ def make_frames(n_frames, n_features, seed=0, noise=0.5 / 554.0 * 30.0):
     R = frames.body_from_paper(frames.R_BODY_CAMERA_NOSE)
     out = []
     for k in range(n_frames):
-        omega = R.T @ rng.normal(scale=0.3, size=3)
-        V = R.T @ (SPEED * frames.velocity_direction_from_wind_angles(rng.uniform(-0.2, 0.3),
-                                                                      rng.uniform(-0.2, 0.2)))
-        mu, nu = rng.uniform(-0.39, 0.39, n_features), rng.uniform(-0.58, 0.58, n_features)
-        md, nd = fm.optical_flow(mu, nu, omega, V, rng.uniform(30.0, 1500.0, n_features))
-        out.append(FrameFlow(k, k / 30.0, np.arange(n_features), mu, nu,
-                             md + rng.normal(scale=noise, size=n_features),
-                             nd + rng.normal(scale=noise, size=n_features)))
+        omega = rng.normal(scale=0.3, size=3)
+        V = SPEED * frames.velocity_direction_from_wind_angles(rng.uniform(-0.2, 0.3),
+                                                               rng.uniform(-0.2, 0.2))
+        out.append(random_frame(rng, R, omega, V, n_features, flow_noise=noise, frame=k,
+                                t_s=k / 30.0)[0])
     return out, R
 
 

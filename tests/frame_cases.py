@@ -9,9 +9,8 @@ std ``0.5 px / 554 px * 30 /s = 0.027 /s`` on each flow component (0.5 px positi
 import numpy as np
 
 from vgraph.datasets.synthetic import camera_mount
-from vgraph.factors import flow_model as fm
 from vgraph.factors import frames
-from vgraph.flow import FrameFlow
+from vgraph.synthetic_flow import random_frame
 
 NOISE_05PX = 0.5 / 554.0 * 30.0
 SPEED = 150.0
@@ -24,19 +23,15 @@ MOUNTS = {
 
 def make_frame(rng, R_body_camera, n=100, alpha=0.1, beta=-0.05, speed=SPEED, noise=0.0,
                omega_body=None, depth_range=(30.0, 1500.0)):
-    """A FrameFlow with truth (camera axes: omega, V, inverse depths; body: omega, alpha, beta)."""
+    """A FrameFlow with truth (camera axes: omega, V, inverse depths; body: omega, alpha, beta),
+    from :func:`vgraph.synthetic_flow.random_frame`."""
     R = frames.body_from_paper(R_body_camera)
     omega_body = rng.normal(scale=0.3, size=3) if omega_body is None else np.asarray(omega_body)
     V_body = speed * frames.velocity_direction_from_wind_angles(alpha, beta)
-    omega, V = R.T @ omega_body, R.T @ V_body
-    mu, nu = rng.uniform(-0.39, 0.39, n), rng.uniform(-0.58, 0.58, n)
-    depth = rng.uniform(*depth_range, n)
-    md, nd = fm.optical_flow(mu, nu, omega, V, depth)
-    md = md + rng.normal(scale=noise, size=n) if noise else md
-    nd = nd + rng.normal(scale=noise, size=n) if noise else nd
-    flow = FrameFlow(7, 0.25, np.arange(n), mu, nu, md, nd)
-    truth = dict(omega_cam=omega, V_cam=V, inv_depth=1.0 / depth, omega_body=omega_body,
-                 alpha=alpha, beta=beta)
+    flow, depth = random_frame(rng, R, omega_body, V_body, n, depth_range_m=depth_range,
+                               flow_noise=noise)
+    truth = dict(omega_cam=R.T @ omega_body, V_cam=R.T @ V_body, inv_depth=1.0 / depth,
+                 omega_body=omega_body, alpha=alpha, beta=beta)
     return flow, R, truth
 
 

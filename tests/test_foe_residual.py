@@ -6,15 +6,16 @@ from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDer
 
 from vgraph.factors import flow_model as fm
 from vgraph.factors.foe_residual import expansion, foe_residual, translational_flow_estimate
+from vgraph.synthetic_flow import random_frame
 
 
 def _frame(rng, n=40):
-    mu, nu = rng.uniform(-0.4, 0.4, n), rng.uniform(-0.5, 0.5, n)
-    depth = rng.uniform(20, 300, n)
+    """Exact flow of one frame, camera axes = body axes: (mu, nu, mu_dot, nu_dot, omega, V)."""
     omega = rng.normal(scale=0.5, size=3)
     V = np.array([5.0, -3.0, 90.0]) + rng.normal(scale=2, size=3)
-    mu_dot, nu_dot = fm.optical_flow(mu, nu, omega, V, depth)
-    return mu, nu, mu_dot, nu_dot, omega, V
+    flow, _ = random_frame(rng, np.eye(3), omega, V, n, depth_range_m=(20.0, 300.0),
+                           mu_half=0.4, nu_half=0.5)
+    return flow.mu, flow.nu, flow.mu_dot, flow.nu_dot, omega, V
 
 
 @pytest.mark.parametrize("whiten", [False, True])

@@ -4,14 +4,13 @@ import pytest
 
 from vgraph.datasets.camera import CameraModel
 from vgraph.datasets.synthetic import camera_mount
-from vgraph.factors import flow_model as fm
 from vgraph.factors import frames
-from vgraph.flow import FrameFlow
 from vgraph.frame import solve_j3_rates
 from vgraph.graph import (DEFAULT_VALLEY_SEARCH_DEG, MIN_PIXEL_NOISE_PX, FixedLagEstimator,
                           GraphParameters, IncrementalEstimator, SmootherEstimator,
                           WindAngleStage, initial, prepare_log)
 from vgraph.results import Status
+from vgraph.synthetic_flow import manoeuvre_flows
 
 FPS = 30.0
 
@@ -30,32 +29,14 @@ def _truth(t):
 
 def _flows(camera, n_frames=30, n_features=40, sigma_px=0.0, outliers=0.0, seed=0, start=0,
            depth_m=(30.0, 300.0)):
-    """Flows (Eqs. 15a-15b) at random pixels and depths; Gaussian pixel noise of std ``sigma_px``
-    carried through central differences; ``outliers``: share of flows off by 20 px of one
-    position. Returns (flows, omega (F, 3), alpha (F,), beta (F,))."""
-    rng = np.random.default_rng(seed)
-    R, dt, f = camera.R_body_paper, 1.0 / FPS, camera.fx
-    flows, om, al, be = [], [], [], []
-    for k in range(start, start + n_frames):
-        omega, alpha, beta = _truth(k * dt)
-        V = 100.0 * frames.velocity_direction_from_wind_angles(alpha, beta)
-        px = rng.uniform([0, 0], [camera.width, camera.height], (n_features, 2))
-        mu, nu = frames.paper_from_normalised_cv(*camera.normalise(px))
-        mu_dot, nu_dot = fm.optical_flow(mu, nu, R.T @ omega, R.T @ V,
-                                         rng.uniform(*depth_m, n_features))
-        e = rng.normal(0.0, sigma_px, (3, 2, n_features)) / f
-        mu, nu = mu + e[1, 0], nu + e[1, 1]
-        mu_dot = mu_dot + (e[2, 0] - e[0, 0]) / (2 * dt)
-        nu_dot = nu_dot + (e[2, 1] - e[0, 1]) / (2 * dt)
-        bad = rng.random(n_features) < outliers
-        ang = rng.uniform(0, 2 * np.pi, n_features)
-        mu_dot = mu_dot + bad * 20.0 / f / (2 * dt) * np.cos(ang)
-        nu_dot = nu_dot + bad * 20.0 / f / (2 * dt) * np.sin(ang)
-        flows.append(FrameFlow(k, k * dt, np.arange(n_features), mu, nu, mu_dot, nu_dot))
-        om.append(omega)
-        al.append(alpha)
-        be.append(beta)
-    return flows, np.array(om), np.array(al), np.array(be)
+    """Flows of :func:`_truth` at 100 m/s with Gaussian pixel noise of std ``sigma_px`` and a
+    share ``outliers`` of flows off by 20 px of one position
+    (:func:`vgraph.synthetic_flow.manoeuvre_flows`). Returns (flows, omega (F, 3), alpha (F,),
+    beta (F,))."""
+    flows, truth = manoeuvre_flows(camera, _truth, n_frames, n_features, speed_m_s=100.0,
+                                   fps=FPS, noise_px=sigma_px, depth_range_m=depth_m,
+                                   outlier_fraction=outliers, seed=seed, start=start)
+    return flows, truth["omega"], truth["alpha"], truth["beta"]
 
 
 def _arrays(estimates):
