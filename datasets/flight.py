@@ -6,7 +6,8 @@ scenario's targets (pitch attitude, flight-path angle or altitude; roll angle or
 For the F-16 the fly-by-wire is overridden (``fcs/fbw-override``) so the stick drives the
 surfaces directly: its own control laws would cap the manoeuvre near 4 g and 70 deg/s of roll.
 
-Frames: body axes x nose, y right wing, z down; Euler 3-2-1 from NED to body. Positions are in a
+Frames: body axes x nose, y right wing, z down; Euler 3-2-1 from NED to body
+(:func:`vgraph.factors.frames.rotation_ned_from_body`). Positions are in a
 flat-earth local NED frame whose origin is on the ground directly below the start point (so the
 city stands at ``down = 0``); over a flight of tens of seconds (a few km) the neglected earth
 curvature is below 0.05 deg of frame rotation. There is no wind, so air- and ground-relative
@@ -16,6 +17,8 @@ import contextlib
 import os
 
 import numpy as np
+
+from vgraph.factors import frames
 
 FT = 0.3048  #: metres per foot
 G = 9.80665  #: m/s^2
@@ -260,11 +263,12 @@ def _truth_table(rows, scenario):
     lat, lon = rec["position/lat-geod-rad"], rec["position/long-gc-rad"]
     north, east, down = _local_ned(lat, lon, rec["position/h-agl-ft"] * FT, lat[0], lon[0])
     t = np.arange(len(u)) / scenario.fps
+    alpha, beta = frames.wind_angles_from_velocity(np.column_stack([u, v, w]))
     truth = {
         "t_s": t,
         "p_rad_s": rec["velocities/p-rad_sec"], "q_rad_s": rec["velocities/q-rad_sec"],
         "r_rad_s": rec["velocities/r-rad_sec"],
-        "alpha_rad": np.arctan2(w, u), "beta_rad": np.arcsin(np.clip(v / speed, -1, 1)),
+        "alpha_rad": alpha, "beta_rad": beta,
         "u_m_s": u, "v_m_s": v, "w_m_s": w, "airspeed_m_s": speed,
         "phi_rad": np.unwrap(rec["attitude/phi-rad"]),
         "theta_rad": rec["attitude/theta-rad"],
@@ -283,32 +287,3 @@ def _truth_table(rows, scenario):
     if bad:
         raise FlightError(f"{scenario.source}: the flight diverged ({bad[0]} not finite)")
     return truth
-
-
-def rotation_ned_from_body(phi, theta, psi):
-    """Direction cosines from body to NED axes (Euler 3-2-1), shape (N, 3, 3).
-
-    Parameters
-    ----------
-    phi, theta, psi : array, shape (N,)
-        Roll, pitch, yaw, rad.
-
-    Returns
-    -------
-    R : array, shape (N, 3, 3)
-        ``v_ned = R @ v_body``.
-    """
-    phi, theta, psi = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (phi, theta, psi))
-    cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
-                              np.cos(psi), np.sin(psi))
-    R = np.empty(phi.shape + (3, 3))
-    R[..., 0, 0] = ct * cp
-    R[..., 0, 1] = sf * st * cp - cf * sp
-    R[..., 0, 2] = cf * st * cp + sf * sp
-    R[..., 1, 0] = ct * sp
-    R[..., 1, 1] = sf * st * sp + cf * cp
-    R[..., 1, 2] = cf * st * sp - sf * cp
-    R[..., 2, 0] = -st
-    R[..., 2, 1] = sf * ct
-    R[..., 2, 2] = cf * ct
-    return R

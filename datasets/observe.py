@@ -7,7 +7,7 @@ centre of gravity (as in the paper), mounted with ``camera.R_body_camera``.
 """
 import numpy as np
 
-from vgraph.datasets.flight import rotation_ned_from_body
+from vgraph.factors.frames import rotation_ned_from_body
 
 # A point on a face touches its own box at the segment's end; stopping the segment this far
 # short of the point (a fraction of its length) leaves that contact out.

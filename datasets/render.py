@@ -33,6 +33,7 @@ import numpy as np
 # frames.csv is a log-format file: its reader and writer live in flightlog (re-exported here for
 # callers that import them from this module).
 from vgraph.datasets.flightlog import write_frames
+from vgraph.factors import frames
 
 _TILE_PX = 16
 _SKY_ZENITH = 0.62          # grey levels in [0, 1]
@@ -52,32 +53,6 @@ _SKY_RGB_HORIZON = np.array([0.78, 0.85, 0.95])
 #: Corner pairs of the 12 box edges, corners numbered as in ``CityRenderer._box_corners``
 #: (bit 2: north, bit 1: east, bit 0: down).
 _EDGES = np.array([[i, i | bit] for i in range(8) for bit in (1, 2, 4) if not i & bit])
-
-
-# ---------------------------------------------------------------------------------------------
-# Poses
-
-
-def R_ned_body_from_euler(phi, theta, psi):
-    """Rotation from body to NED axes for Euler angles 3-2-1 (Eq. 2).
-
-    Parameters
-    ----------
-    phi, theta, psi : float
-        Roll, pitch, yaw, rad (3-2-1 sequence from NED to body).
-
-    Returns
-    -------
-    R_ned_body : array, shape (3, 3)
-        ``Rz(psi) @ Ry(theta) @ Rx(phi)``: ``v_ned = R_ned_body @ v_body``.
-    """
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    Rz = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
-    Ry = np.array([[ct, 0.0, st], [0.0, 1.0, 0.0], [-st, 0.0, ct]])
-    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cf, -sf], [0.0, sf, cf]])
-    return Rz @ Ry @ Rx
 
 
 # ---------------------------------------------------------------------------------------------
@@ -310,7 +285,7 @@ class CityRenderer:
         position_ned : array, shape (3,)
             Camera (CG) position, NED, m.
         R_ned_body : array, shape (3, 3)
-            Body-to-NED rotation (``Rz(psi) Ry(theta) Rx(phi)``).
+            Body-to-NED rotation (:func:`vgraph.factors.frames.rotation_ned_from_body`).
 
         Returns
         -------
@@ -610,10 +585,10 @@ def render_frames(camera, city, truth, out_dir, progress=False, **options):
     if progress:
         from tqdm import tqdm
         rows = tqdm(rows, desc="render", unit="frame")
+    R = frames.rotation_ned_from_body(cols["phi_rad"], cols["theta_rad"], cols["psi_rad"])
     for k in rows:
-        R = R_ned_body_from_euler(cols["phi_rad"][k], cols["theta_rad"][k], cols["psi_rad"][k])
         pos = (cols["north_m"][k], cols["east_m"][k], cols["down_m"][k])
-        img = renderer.render(pos, R)
+        img = renderer.render(pos, R[k])
         rel = f"frames/{k:06d}.png"
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)

@@ -46,7 +46,8 @@ def camera_mount(pitch_down_rad=0.0, yaw_right_rad=0.0, roll_rad=0.0):
     R_body_camera : array, shape (3, 3)
         Columns: OpenCV camera axes in body axes.
     """
-    turn = _rot_z(yaw_right_rad) @ _rot_y(-pitch_down_rad) @ _rot_x(roll_rad)
+    # The same 3-2-1 sequence as an attitude: yaw, then pitch (up positive), then roll.
+    turn = frames.rotation_ned_from_body(roll_rad, -pitch_down_rad, yaw_right_rad)
     return turn @ frames.R_BODY_CAMERA_NOSE
 
 
@@ -163,7 +164,8 @@ def make_synthetic_log(n_frames=30, fps=30.0, n_points=300, omega_body=default_o
     rng = np.random.default_rng(seed)
 
     t = np.arange(n_frames) / float(fps)
-    q, pos = _integrate(omega_f, vel_f, t, _quat_from_euler(*euler0_rad),
+    q, pos = _integrate(omega_f, vel_f, t,
+                        _quat_from_rot(frames.rotation_ned_from_body(*euler0_rad)),
                         np.asarray(position0_ned_m, dtype=float), substeps)
     R_nb = _rot_from_quat(q)
     R_nc = R_nb @ camera.R_body_camera  # OpenCV camera axes -> NED, per frame
@@ -234,12 +236,29 @@ def _quat_mul(a, b):
                      aw * bz + ax * by - ay * bx + az * bw])
 
 
-def _quat_from_euler(phi, theta, psi):
-    """Quaternion (w, x, y, z) of body -> NED for Euler 3-2-1 angles, rad."""
-    qz = np.array([np.cos(psi / 2), 0.0, 0.0, np.sin(psi / 2)])
-    qy = np.array([np.cos(theta / 2), 0.0, np.sin(theta / 2), 0.0])
-    qx = np.array([np.cos(phi / 2), np.sin(phi / 2), 0.0, 0.0])
-    return _quat_mul(_quat_mul(qz, qy), qx)
+def _quat_from_rot(R):
+    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd: the largest of the four
+    squared components is taken from the diagonal, the others from off-diagonal sums)."""
+    R = np.asarray(R, dtype=float)
+    trace = np.trace(R)
+    k = int(np.argmax([trace, R[0, 0], R[1, 1], R[2, 2]]))
+    if k == 0:
+        w = 0.5 * np.sqrt(1.0 + trace)
+        q = [w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w),
+             (R[1, 0] - R[0, 1]) / (4 * w)]
+    elif k == 1:
+        x = 0.5 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = [(R[2, 1] - R[1, 2]) / (4 * x), x, (R[0, 1] + R[1, 0]) / (4 * x),
+             (R[0, 2] + R[2, 0]) / (4 * x)]
+    elif k == 2:
+        y = 0.5 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
+        q = [(R[0, 2] - R[2, 0]) / (4 * y), (R[0, 1] + R[1, 0]) / (4 * y), y,
+             (R[1, 2] + R[2, 1]) / (4 * y)]
+    else:
+        z = 0.5 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
+        q = [(R[1, 0] - R[0, 1]) / (4 * z), (R[0, 2] + R[2, 0]) / (4 * z),
+             (R[1, 2] + R[2, 1]) / (4 * z), z]
+    return np.array(q)
 
 
 def _rot_from_quat(q):
@@ -290,12 +309,10 @@ def _truth_table(t, omega_f, vel_f, R_nb, pos):
     V = np.array([vel_f(s) for s in t]).reshape(-1, 3)
     speed = np.linalg.norm(V, axis=1)
     moving = speed > 0
-    alpha = np.where(moving, np.arctan2(V[:, 2], V[:, 0]), 0.0)
-    beta = np.arcsin(np.clip(np.divide(V[:, 1], speed, out=np.zeros_like(speed), where=moving),
-                             -1.0, 1.0))
-    phi = np.arctan2(R_nb[:, 2, 1], R_nb[:, 2, 2])
-    theta = -np.arcsin(np.clip(R_nb[:, 2, 0], -1.0, 1.0))
-    psi = np.arctan2(R_nb[:, 1, 0], R_nb[:, 0, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha, beta = frames.wind_angles_from_velocity(V)
+    alpha, beta = np.where(moving, alpha, 0.0), np.where(moving, beta, 0.0)   # 0 at rest
+    phi, theta, psi = frames.euler_from_rotation_ned_body(R_nb)
     return {"t_s": np.asarray(t, dtype=float), "p_rad_s": omega[:, 0], "q_rad_s": omega[:, 1],
             "r_rad_s": omega[:, 2], "alpha_rad": alpha, "beta_rad": beta,
             "u_m_s": V[:, 0], "v_m_s": V[:, 1], "w_m_s": V[:, 2], "airspeed_m_s": speed,
@@ -380,18 +397,3 @@ def _scene(rng, camera, R_nc, pos, n_points, depth_range, far_fraction, far_dept
     if len(chosen) < n_points:  # motion too wild for long tracks: take the best of the rest
         chosen = order[:n_points]
     return cand[chosen[rng.permutation(len(chosen))]]
-
-
-def _rot_x(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _rot_y(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _rot_z(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

@@ -1,6 +1,8 @@
-"""Camera and body axes, and the wind-axis angles.
+"""Camera, body and NED axes, the attitude's Euler angles, and the wind-axis angles.
 
-Two camera conventions meet here:
+Attitude: Euler angles 3-2-1 (yaw ``psi``, pitch ``theta``, roll ``phi``) from NED to body axes
+(x nose, y right wing, z down), Eq. 2; :func:`rotation_ned_from_body` is the one place they
+become a rotation. Two camera conventions meet here:
 
 * OpenCV's (files, users): x right, y down, z along the optical axis.
 * The paper's (Eq. 11, internal): c1 up, c2 right, c3 along the optical axis, with normalised
@@ -36,6 +38,56 @@ def is_rotation(R, tol=1e-6):
     if R.shape != (3, 3) or not np.all(np.isfinite(R)):
         return False
     return bool(np.allclose(R.T @ R, np.eye(3), atol=tol) and abs(np.linalg.det(R) - 1.0) < tol)
+
+
+def rotation_ned_from_body(phi, theta, psi):
+    """Direction cosines from body to NED axes for Euler angles 3-2-1 (Eq. 2).
+
+    Parameters
+    ----------
+    phi, theta, psi : float or array, broadcastable shapes
+        Roll, pitch, yaw, rad (the 3-2-1 sequence from NED to body).
+
+    Returns
+    -------
+    R_ned_body : array, shape (..., 3, 3)
+        ``Rz(psi) @ Ry(theta) @ Rx(phi)``: ``v_ned = R_ned_body @ v_body``; shape (3, 3) for
+        scalar angles.
+    """
+    phi, theta, psi = np.broadcast_arrays(*(np.asarray(a, dtype=float)
+                                            for a in (phi, theta, psi)))
+    cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
+                              np.cos(psi), np.sin(psi))
+    R = np.empty(phi.shape + (3, 3))
+    R[..., 0, 0] = ct * cp
+    R[..., 0, 1] = sf * st * cp - cf * sp
+    R[..., 0, 2] = cf * st * cp + sf * sp
+    R[..., 1, 0] = ct * sp
+    R[..., 1, 1] = sf * st * sp + cf * cp
+    R[..., 1, 2] = cf * st * sp - sf * cp
+    R[..., 2, 0] = -st
+    R[..., 2, 1] = sf * ct
+    R[..., 2, 2] = cf * ct
+    return R
+
+
+def euler_from_rotation_ned_body(R_ned_body):
+    """Euler angles 3-2-1 of a body-to-NED rotation; inverse of :func:`rotation_ned_from_body`.
+
+    Parameters
+    ----------
+    R_ned_body : array, shape (..., 3, 3)
+
+    Returns
+    -------
+    phi, theta, psi : array, shape (...)
+        Roll and yaw in [-pi, pi], pitch in [-pi/2, pi/2], rad.
+    """
+    R = np.asarray(R_ned_body, dtype=float)
+    phi = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    theta = -np.arcsin(np.clip(R[..., 2, 0], -1.0, 1.0))
+    psi = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return phi, theta, psi
 
 
 def body_from_paper(R_body_camera):

@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 import yaml
 
-from vgraph.datasets.flight import TRUTH_COLUMNS, rotation_ned_from_body, simulate_flight
+from vgraph.datasets.flight import TRUTH_COLUMNS, simulate_flight
 from vgraph.datasets.scenario import ScenarioError, list_scenarios, load_scenario, scenario_from_dict
+from vgraph.factors.frames import rotation_ned_from_body
 
 
 @pytest.fixture(scope="module")
@@ -66,16 +67,6 @@ def test_position_integrates_body_velocity(paper_truth):
     step = 0.5 * (v_ned[1:] + v_ned[:-1]) * dt
     # Trapezoid error at 30 Hz through a 5 g pull stays well under a metre per step.
     np.testing.assert_allclose(np.diff(pos, axis=0), step, atol=0.3)
-
-
-def test_rotation_is_euler_321():
-    rng = np.random.default_rng(0)
-    phi, theta, psi = rng.uniform(-3, 3), rng.uniform(-1.5, 1.5), rng.uniform(-3, 3)
-    def rx(a): return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-    def ry(a): return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    def rz(a): return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
-    np.testing.assert_allclose(rotation_ned_from_body(phi, theta, psi)[0],
-                               rz(psi) @ ry(theta) @ rx(phi), atol=1e-12)
 
 
 @pytest.mark.parametrize("name", ["cruise", "low-slow"])

@@ -1,4 +1,5 @@
-"""The flow model (Eqs. 12, 15, 19-24) against finite differences of simulated projections."""
+"""The flow model (Eqs. 12, 15, 19-24) against finite differences of simulated projections, and
+the axis conventions of :mod:`vgraph.factors.frames`."""
 import numpy as np
 import pytest
 
@@ -99,3 +100,40 @@ def test_is_rotation_rejects_reflections_and_scales():
     assert not frames.is_rotation(np.diag([1.0, 1.0, -1.0]))
     assert not frames.is_rotation(2 * np.eye(3))
     assert not frames.is_rotation(np.eye(2))
+
+
+def test_euler_321_rotation():
+    psi = 0.3
+    R = frames.rotation_ned_from_body(0.0, 0.0, psi)
+    np.testing.assert_allclose(R @ [1, 0, 0], [np.cos(psi), np.sin(psi), 0], atol=1e-12)
+    # Pitch up: the nose points up, i.e. negative down.
+    assert (frames.rotation_ned_from_body(0.0, 0.2, 0.0) @ [1, 0, 0])[2] < 0
+    # Roll right: the right wing points down.
+    assert (frames.rotation_ned_from_body(0.2, 0.0, 0.0) @ [0, 1, 0])[2] > 0
+    R = frames.rotation_ned_from_body(0.1, -0.2, 0.7)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+
+
+def test_rotation_is_euler_321():
+    rng = np.random.default_rng(0)
+    phi, theta, psi = rng.uniform(-3, 3), rng.uniform(-1.5, 1.5), rng.uniform(-3, 3)
+    def rx(a): return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    def ry(a): return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    def rz(a): return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    np.testing.assert_allclose(frames.rotation_ned_from_body(phi, theta, psi),
+                               rz(psi) @ ry(theta) @ rx(phi), atol=1e-12)
+
+
+def test_euler_321_matches_scipy_and_inverts():
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(1)
+    phi, psi = rng.uniform(-np.pi, np.pi, (2, 50))
+    theta = rng.uniform(-np.pi / 2, np.pi / 2, 50)
+    R = frames.rotation_ned_from_body(phi, theta, psi)
+    assert R.shape == (50, 3, 3)
+    expected = Rotation.from_euler("ZYX", np.column_stack([psi, theta, phi])).as_matrix()
+    np.testing.assert_allclose(R, expected, atol=1e-12)
+    np.testing.assert_allclose(frames.rotation_ned_from_body(phi[0], theta[0], psi[0]), R[0])
+    back = frames.euler_from_rotation_ned_body(R)
+    np.testing.assert_allclose(np.column_stack(back), np.column_stack([phi, theta, psi]),
+                               atol=1e-12)

@@ -7,8 +7,9 @@ import pytest
 
 from vgraph.datasets.camera import CameraModel
 from vgraph.datasets.flightlog import read_frames, write_frames
-from vgraph.datasets.render import (CityRenderer, R_ned_body_from_euler, cell_noise, pulse_train,
-                             render_frame, render_frames)
+from vgraph.datasets.render import (CityRenderer, cell_noise, pulse_train, render_frame,
+                                    render_frames)
+from vgraph.factors.frames import rotation_ned_from_body
 
 
 @dataclass
@@ -28,25 +29,13 @@ def _to_camera(camera, p_ned, position, R_ned_body):
     return (np.asarray(p_ned, float) - position) @ R_ned_cam
 
 
-def test_euler_321_rotation():
-    psi = 0.3
-    R = R_ned_body_from_euler(0.0, 0.0, psi)
-    np.testing.assert_allclose(R @ [1, 0, 0], [np.cos(psi), np.sin(psi), 0], atol=1e-12)
-    # Pitch up: the nose points up, i.e. negative down.
-    assert (R_ned_body_from_euler(0.0, 0.2, 0.0) @ [1, 0, 0])[2] < 0
-    # Roll right: the right wing points down.
-    assert (R_ned_body_from_euler(0.2, 0.0, 0.0) @ [0, 1, 0])[2] > 0
-    R = R_ned_body_from_euler(0.1, -0.2, 0.7)
-    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
-
-
 @pytest.mark.parametrize("attitude", [(0.0, 0.0, 0.0), (0.4, 0.1, -0.3)])
 def test_silhouette_matches_projected_corners(attitude):
     """The box's pixels are exactly the convex hull of its projected corners (within 1 px)."""
     camera = _camera()
     box = np.array([[80.0, -15.0, 110.0, 10.0, 40.0]])
     position = np.array([0.0, 0.0, -25.0])
-    R = R_ned_body_from_euler(*attitude)
+    R = rotation_ned_from_body(*attitude)
     kind, depth = CityRenderer(camera, _City(box)).cast(position, R)
     n0, e0, n1, e1, h = box[0]
     corners = np.array([[n, e, d] for n in (n0, n1) for e in (e0, e1) for d in (-h, 0.0)])
@@ -89,7 +78,7 @@ def test_ground_pixels_reproject_through_the_distorted_camera():
     """Each pixel's ray hits the world point that CameraModel.project maps to that pixel."""
     camera = _camera(distortion=[-0.25, 0.06, 0.001, -0.0005, 0.0])
     position = np.array([5.0, -3.0, -40.0])
-    R = R_ned_body_from_euler(0.2, -0.5, 0.4)       # nose down: mostly ground in view
+    R = rotation_ned_from_body(0.2, -0.5, 0.4)       # nose down: mostly ground in view
     renderer = CityRenderer(camera, None)
     kind, depth = renderer.cast(position, R)
     ys, xs = np.nonzero(kind == -2)
@@ -161,7 +150,7 @@ def test_image_has_texture_on_buildings_and_ground_but_not_sky():
 def test_texture_is_fixed_to_the_world():
     """A small camera translation moves a ground patch where the geometry says it goes."""
     camera = _camera(width=320, height=240)
-    R = R_ned_body_from_euler(0.0, -0.6, 0.0)
+    R = rotation_ned_from_body(0.0, -0.6, 0.0)
     p0, p1 = np.array([0.0, 0.0, -50.0]), np.array([1.5, 0.7, -50.0])
     renderer = CityRenderer(camera, None, haze_m=None)
     a, b = renderer.render(p0, R), renderer.render(p1, R)
@@ -205,7 +194,7 @@ def test_render_frames_writes_pngs_and_index(tmp_path):
     np.testing.assert_array_equal(back["t_s"], t)
     assert list(back["file"]) == list(table["file"]) == [f"frames/{k:06d}.png" for k in range(3)]
     img = cv2.imread(str(tmp_path / back["file"][1]), cv2.IMREAD_UNCHANGED)
-    R = R_ned_body_from_euler(0.1, 0.0, 0.0)
+    R = rotation_ned_from_body(0.1, 0.0, 0.0)
     np.testing.assert_array_equal(img, render_frame(camera, city, [10 / 30, 0, -30.0], R))
 
 
@@ -259,7 +248,7 @@ def test_culling_matches_brute_force_inside_a_city(seed):
     renderer = CityRenderer(camera, _City(boxes))
     for _ in range(3):
         position = np.array([*rng.uniform(-200, 200, 2), -rng.uniform(5, 150)])
-        R = R_ned_body_from_euler(*rng.uniform(-np.pi, np.pi, 3))
+        R = rotation_ned_from_body(*rng.uniform(-np.pi, np.pi, 3))
         kind, depth = renderer.cast(position, R)
         ref_kind, ref_t = _brute_force_cast(camera, boxes, position, R)
         # Ties at box edges may go either way; everything else must agree exactly.
@@ -279,7 +268,7 @@ class _CityWithPoints:
 def test_clutter_blob_is_drawn_where_the_point_projects_unless_hidden():
     camera = _camera(width=200, height=150)
     position = np.array([0.0, 0.0, -50.0])
-    R = R_ned_body_from_euler(0.0, 0.3, 0.0)       # nose up: sky in view
+    R = rotation_ned_from_body(0.0, 0.3, 0.0)       # nose up: sky in view
     pts = np.array([[6000.0, 310.0, -2500.0], [6000.0, -900.0, -1800.0]])
     box = np.array([[100.0, -25.0, 110.0, -5.0, 150.0]])    # hides the second point
     city = _CityWithPoints(box, pts, np.array([-1, -1]))
@@ -305,7 +294,7 @@ def test_filtered_texture_matches_a_supersampled_reference_far_away():
     camera = _camera()
     city = _City(np.array([[400.0, -200.0, 430.0, -120.0, 60.0], [900.0, 50.0, 960.0, 120.0, 90.0]]))
     position = np.array([0.0, 0.0, -40.0])
-    R = R_ned_body_from_euler(0.1, -0.12, 0.0)
+    R = rotation_ned_from_body(0.1, -0.12, 0.0)
     opts = dict(haze_m=None, blur_sigma_px=0.5)
     ref = CityRenderer(camera, city, supersample=6, **opts).render(position, R).astype(float)
     img = CityRenderer(camera, city, **opts).render(position, R).astype(float)

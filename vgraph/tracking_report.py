@@ -220,7 +220,7 @@ def camera_poses(truth, camera, rows):
     R_ned_cam : array, shape (N, 3, 3)
         Columns: OpenCV camera axes in NED.
     """
-    from vgraph.datasets.flight import rotation_ned_from_body
+    from vgraph.factors.frames import rotation_ned_from_body
 
     R = rotation_ned_from_body(np.asarray(truth["phi_rad"])[rows],
                                np.asarray(truth["theta_rad"])[rows],
