@@ -16,6 +16,10 @@ import numpy as np
 FACE_NORMALS = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 1.0, 0.0],
                          [0.0, 0.0, -1.0]])
 FACES_PER_BOX = len(FACE_NORMALS)
+#: What a ray or a point is on when not on box ``m >= 0``: nothing (sky) or the ground.
+SKY, GROUND = -1, -2
+#: Ground points lie at ``down = 0``; points within this of it are on the ground, m.
+_GROUND_TOLERANCE_M = 1e-9
 
 
 @dataclass
@@ -47,6 +51,48 @@ class City:
     def point_box(self):
         """Building of each point, shape (K,), -1 for ground points and clutter."""
         return np.where(self.point_face >= 0, self.point_face // FACES_PER_BOX, -1)
+
+
+def box_bounds(boxes):
+    """Lower and upper NED corners of box buildings standing on ``down = 0``.
+
+    Parameters
+    ----------
+    boxes : array, shape (M, 5)
+        ``[north_min, east_min, north_max, east_max, height]``, m.
+
+    Returns
+    -------
+    lo, hi : array, shape (M, 3)
+        ``(north_min, east_min, -height)`` and ``(north_max, east_max, 0)``, m.
+    """
+    boxes = np.asarray(boxes, dtype=float).reshape(-1, 5)
+    lo = np.column_stack([boxes[:, 0], boxes[:, 1], -boxes[:, 4]])
+    hi = np.column_stack([boxes[:, 2], boxes[:, 3], np.zeros(len(boxes))])
+    return lo, hi
+
+
+def box_corners(lo, hi):
+    """The eight corners of each box, shape (M, 8, 3), NED.
+
+    Corner ``4 i + 2 j + k`` takes north from ``hi`` if ``i``, east if ``j`` and down if ``k``
+    (else from ``lo``), for the bounds ``lo, hi`` (M, 3) of :func:`box_bounds`.
+    """
+    sel = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    return np.where(sel[None, :, :] == 0, lo[:, None, :], hi[:, None, :])
+
+
+def is_ground_point(points, point_face):
+    """Mask of ground points among city points: on no face and at ``down = 0``.
+
+    Parameters
+    ----------
+    points : array, shape (K, 3)
+        NED, m.
+    point_face : array, shape (K,), int
+        As :attr:`City.point_face`; clutter is on no face either, but above the ground.
+    """
+    return (np.asarray(point_face) < 0) & (np.abs(np.asarray(points)[:, 2]) < _GROUND_TOLERANCE_M)
 
 
 def face_points(box, spacing_m):

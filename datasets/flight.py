@@ -18,16 +18,19 @@ import os
 
 import numpy as np
 
+from vgraph.datasets import flightlog
 from vgraph.factors import frames
 
 FT = 0.3048  #: metres per foot
 G = 9.80665  #: m/s^2
 
-#: The truth columns, in order (see the module docstring for frames and units).
-TRUTH_COLUMNS = ("t_s", "p_rad_s", "q_rad_s", "r_rad_s", "alpha_rad", "beta_rad",
-                 "u_m_s", "v_m_s", "w_m_s", "airspeed_m_s", "phi_rad", "theta_rad", "psi_rad",
-                 "north_m", "east_m", "down_m", "alpha_jsbsim_rad", "beta_jsbsim_rad",
-                 "throttle", "nz_g")
+#: The columns of a simulated flight's truth, in order (see the module docstring for frames and
+#: units): the log format's truth columns, then body velocity and airspeed, attitude, position,
+#: JSBSim's own wind angles, throttle and load factor.
+SIMULATED_TRUTH_COLUMNS = (flightlog.TRUTH_COLUMNS + flightlog.TRUTH_WIND_COLUMNS
+                           + ("u_m_s", "v_m_s", "w_m_s", "airspeed_m_s")
+                           + flightlog.TRUTH_EULER_COLUMNS + flightlog.TRUTH_POSITION_COLUMNS
+                           + ("alpha_jsbsim_rad", "beta_jsbsim_rad", "throttle", "nz_g"))
 
 # WGS-84, for the flat-earth conversion of JSBSim's geodetic position.
 _A = 6378137.0
@@ -223,7 +226,7 @@ def simulate_flight(scenario, steps_per_frame=None):
     Returns
     -------
     truth : table
-        Columns :data:`TRUTH_COLUMNS`, one row per frame at ``t = k / fps`` for ``k = 0..N``
+        Columns :data:`SIMULATED_TRUTH_COLUMNS`, one row per frame at ``t = k / fps`` for ``k = 0..N``
         up to the flight's duration. Rates in body axes (rad/s, relative to the earth);
         ``alpha_rad = atan2(w, u)``, ``beta_rad = asin(v / |V|)`` from the logged body velocity
         (JSBSim's own values are ``alpha_jsbsim_rad``/``beta_jsbsim_rad``); roll and heading
@@ -277,7 +280,7 @@ def _truth_table(rows, scenario):
         "alpha_jsbsim_rad": rec["aero/alpha-rad"], "beta_jsbsim_rad": rec["aero/beta-rad"],
         "throttle": rec["fcs/throttle-cmd-norm"], "nz_g": -rec["accelerations/n-pilot-z-norm"],
     }
-    truth = {k: np.asarray(truth[k], dtype=float) for k in TRUTH_COLUMNS}
+    truth = {k: np.asarray(truth[k], dtype=float) for k in SIMULATED_TRUTH_COLUMNS}
     if not np.all(truth["down_m"] < 0.0):
         k = int(np.argmax(~(truth["down_m"] < 0.0)))
         if not np.isfinite(truth["down_m"][k]):

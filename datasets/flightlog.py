@@ -10,7 +10,9 @@ A log directory holds
     Header ``frame,t_s,track_id,x_px,y_px``; one row per feature observation, sorted by frame;
     pixels in OpenCV's convention, distorted as the camera saw them.
 ``truth.csv`` (optional)
-    At least ``t_s,p_rad_s,q_rad_s,r_rad_s,alpha_rad,beta_rad``; extra columns are kept.
+    At least ``t_s,p_rad_s,q_rad_s,r_rad_s,alpha_rad,beta_rad``; extra columns are kept. A
+    simulated flight's truth also gives the pose of every frame (:data:`TRUTH_POSITION_COLUMNS`,
+    :data:`TRUTH_EULER_COLUMNS`), from which its images are rendered.
 ``frames.csv`` and ``frames/`` (optional: a log with camera images)
     Header ``frame,t_s,file``; one row per image, frames and times strictly increasing, ``file``
     the image's path relative to the log directory (``frames/000000.png``, ...).
@@ -54,6 +56,11 @@ TRUTH_COLUMNS = ("t_s", "p_rad_s", "q_rad_s", "r_rad_s")
 #: Wind-angle columns of ``truth.csv``: written by the simulator, absent from gyro-only truth
 #: (e.g. an imported EuRoC recording); checked like the required columns when present.
 TRUTH_WIND_COLUMNS = ("alpha_rad", "beta_rad")
+#: NED position columns of a simulated ``truth.csv``, m (ground at ``down = 0``).
+TRUTH_POSITION_COLUMNS = ("north_m", "east_m", "down_m")
+#: Attitude columns of a simulated ``truth.csv``: Euler 3-2-1 from NED to body, rad
+#: (:func:`vgraph.factors.frames.rotation_ned_from_body`).
+TRUTH_EULER_COLUMNS = ("phi_rad", "theta_rad", "psi_rad")
 #: Estimate value columns of ``estimates.csv`` (NaN allowed when status is not ok).
 ESTIMATE_VALUE_COLUMNS = ("p_rad_s", "q_rad_s", "r_rad_s", "alpha_rad", "beta_rad")
 #: Optional standard-deviation columns of ``estimates.csv`` (NaN where a method gives none).

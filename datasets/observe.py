@@ -7,11 +7,39 @@ centre of gravity (as in the paper), mounted with ``camera.R_body_camera``.
 """
 import numpy as np
 
+from vgraph.datasets.city import box_bounds, box_corners, is_ground_point
+from vgraph.datasets.flightlog import TRUTH_EULER_COLUMNS, TRUTH_POSITION_COLUMNS
 from vgraph.factors.frames import rotation_ned_from_body
 
 # A point on a face touches its own box at the segment's end; stopping the segment this far
 # short of the point (a fraction of its length) leaves that contact out.
 _SEGMENT_END = 1.0 - 1e-7
+
+
+def truth_poses(truth, rows=None):
+    """Camera (= centre of gravity) position and attitude at truth rows.
+
+    Parameters
+    ----------
+    truth : table
+        With :data:`~vgraph.datasets.flightlog.TRUTH_POSITION_COLUMNS` (NED, m) and
+        :data:`~vgraph.datasets.flightlog.TRUTH_EULER_COLUMNS` (Euler 3-2-1, rad).
+    rows : array, shape (N,), int, optional
+        Rows to take; default all.
+
+    Returns
+    -------
+    position : array, shape (N, 3)
+        NED, m.
+    R_ned_body : array, shape (N, 3, 3)
+        ``v_ned = R_ned_body @ v_body``.
+    """
+    cols = {c: np.asarray(truth[c], dtype=float)
+            for c in TRUTH_POSITION_COLUMNS + TRUTH_EULER_COLUMNS}
+    if rows is not None:
+        cols = {c: v[rows] for c, v in cols.items()}
+    R = rotation_ned_from_body(*(cols[c] for c in TRUTH_EULER_COLUMNS))
+    return np.column_stack([cols[c] for c in TRUTH_POSITION_COLUMNS]), R
 
 
 def points_in_camera(points_ned, position_ned, R_ned_body, R_body_camera):
@@ -33,14 +61,6 @@ def points_in_camera(points_ned, position_ned, R_ned_body, R_body_camera):
     """
     R_ned_camera = np.asarray(R_ned_body) @ np.asarray(R_body_camera)
     return (np.asarray(points_ned) - np.asarray(position_ned)) @ R_ned_camera
-
-
-def _box_bounds(boxes):
-    """Lower and upper NED corners of boxes (M, 5), each shape (M, 3)."""
-    boxes = np.asarray(boxes, dtype=float).reshape(-1, 5)
-    lo = np.column_stack([boxes[:, 0], boxes[:, 1], -boxes[:, 4]])
-    hi = np.column_stack([boxes[:, 2], boxes[:, 3], np.zeros(len(boxes))])
-    return lo, hi
 
 
 def _slab_hits(origin, d, lo, hi):
@@ -81,7 +101,7 @@ def segments_blocked(origin, targets, boxes, target_box=None):
     """
     targets = np.asarray(targets, dtype=float).reshape(-1, 3)
     origin = np.asarray(origin, dtype=float)
-    lo, hi = _box_bounds(boxes)
+    lo, hi = box_bounds(boxes)
     if len(targets) == 0 or len(lo) == 0:
         return np.zeros(len(targets), dtype=bool)
     hit = _slab_hits(origin, (targets - origin)[:, None, :], lo[None], hi[None])
@@ -97,10 +117,8 @@ def _blocked_in_view(origin, R_ned_camera, targets, xn, yn, z, boxes, target_box
     ``xn, yn, z`` are the targets' normalised OpenCV coordinates and depths, shape (N,);
     ``target_box`` the box each lies on (-1 for none).
     """
-    lo, hi = _box_bounds(boxes)
-    corners = np.stack([np.where(np.array([m & 1, m & 2, m & 4], dtype=bool), hi, lo)
-                        for m in range(8)], axis=1)  # (M, 8, 3)
-    c = (corners - origin) @ R_ned_camera
+    lo, hi = box_bounds(boxes)
+    c = (box_corners(lo, hi) - origin) @ R_ned_camera                 # (M, 8, 3)
     cz = c[..., 2]
     zmin = cz.min(axis=1)
     front = zmin > 1e-3
@@ -176,7 +194,7 @@ def visible_points(city, position_ned, R_ned_body, camera):
     if on_face.any():
         normals[on_face] = city.face_normals[face[on_face]]
     facing = np.einsum("ij,ij->i", position_ned - city.points[idx], normals) > 0.0
-    on_ground = (face < 0) & (np.abs(city.points[idx, 2]) < 1e-9)
+    on_ground = is_ground_point(city.points[idx], face)
     facing |= (face < 0) & ~on_ground  # clutter has no surface: it faces every way
     idx = idx[facing]
     pixels = camera.project(pc[idx])
@@ -210,8 +228,7 @@ def observe_flight(city, truth, camera, progress=False):
         sorted by frame, then point.
     """
     t = np.asarray(truth["t_s"], dtype=float)
-    R = rotation_ned_from_body(truth["phi_rad"], truth["theta_rad"], truth["psi_rad"])
-    pos = np.column_stack([truth["north_m"], truth["east_m"], truth["down_m"]])
+    pos, R = truth_poses(truth)
     frames = range(len(t))
     if progress:
         from tqdm import tqdm

@@ -1,26 +1,27 @@
 """Render a simulated city to camera images by ray casting on the CPU.
 
-The world is the one of :mod:`vgraph.datasets.city`: flat ground at ``down = 0`` (NED), axis-aligned box
-buildings standing on it, and sky beyond. Every pixel's ray is computed once per camera from the
-camera model (intrinsics, OpenCV lens distortion via ``cv2.undistortPoints``, mount
-``R_body_camera``), so the images show the world exactly as :meth:`CameraModel.project` maps it:
-a world point seen at pixel ``(x, y)`` projects to ``(x, y)``.
+The world is the one of :mod:`vgraph.datasets.city`: flat ground at ``down = 0`` (NED),
+axis-aligned box buildings standing on it, and sky beyond. Every pixel's ray is computed once per
+camera from the camera model (intrinsics, OpenCV lens distortion via ``cv2.undistortPoints``,
+mount ``R_body_camera``), so the images show the world exactly as :meth:`CameraModel.project`
+maps it: a world point seen at pixel ``(x, y)`` projects to ``(x, y)``.
 
 Per frame, rays are rotated into NED and intersected with the ground plane and the boxes (slab
 test); the nearest hit wins, so occlusion is exact. Boxes are culled per 16 x 16-pixel tile: a box
 is tested only on tiles whose ray cone meets its projected bounding rectangle, and not at all on
 tiles already covered by nearer geometry (boxes are visited near to far).
 
-Texture is procedural and fixed to the world (computed from the hit point's world coordinates):
-multi-scale random cells on the ground and roofs, wall panels and per-window glass brightness on
-facades. Each pattern is box-filtered over the pixel's footprint on the surface, so the images do
-not shimmer as the camera moves, and detail fades smoothly to its mean with distance. Distance
-haze blends far surfaces towards the horizon sky.
+Surfaces are shaded by :mod:`vgraph.datasets.shading`: procedural texture fixed to the world and
+filtered over each pixel's footprint, light per face, sky, and distance haze.
 
-The city's background clutter (``city.points`` off any building, ``point_face == -1``, above the
-ground) is drawn as small dark blobs, centred to sub-pixel accuracy and hidden by nearer
-geometry, so that frames looking at the sky still hold something to track, as the simulated exact
-tracks do. Clutter is not hazed: it stands for far objects made to be seen.
+The city's background clutter (:func:`clutter_points`) is drawn as small dark blobs, centred to
+sub-pixel accuracy and hidden by nearer geometry, so that frames looking at the sky still hold
+something to track, as the simulated exact tracks do. Clutter is not hazed: it stands for far
+objects made to be seen.
+
+Besides images, the renderer answers what a pixel or any ray sees (:meth:`CityRenderer.cast`,
+:meth:`CityRenderer.cast_rays`) and which clutter points a frame shows
+(:meth:`CityRenderer.visible_clutter`), so tools comparing tracks with the world use its world.
 
 Images are grey (``uint8``, shape ``(H, W)``) by default; ``color=True`` gives RGB
 (shape ``(H, W, 3)``) with one tint per surface kind. Files are written as PNG.
@@ -30,155 +31,39 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-# frames.csv is a log-format file: its reader and writer live in flightlog (re-exported here for
-# callers that import them from this module).
-from vgraph.datasets.flightlog import write_frames
-from vgraph.factors import frames
+from vgraph.datasets.city import GROUND, SKY, box_bounds, box_corners
+from vgraph.datasets.flightlog import TRUTH_EULER_COLUMNS, TRUTH_POSITION_COLUMNS, write_frames
+from vgraph.datasets.observe import truth_poses
+from vgraph.datasets.shading import shade_rays
 
 _TILE_PX = 16
-_SKY_ZENITH = 0.62          # grey levels in [0, 1]
-_SKY_HORIZON = 0.86
-_RGB_TINT = {               # multiplies the grey texture; sky has its own colours
-    "ground": np.array([0.85, 0.95, 0.75]),
-    "roof": np.array([0.95, 0.9, 0.85]),
-    "facade": np.array([1.0, 0.93, 0.82]),
-}
-#: Light per face: index ``2 * axis + (ray component along axis > 0)``. A ray going north (+)
-#: sees a south-facing wall. Ground and roofs (axis 2) are seen from above only.
-_FACE_LIGHT = np.array([0.8, 1.0, 0.97, 0.88, 1.0, 1.0], dtype=np.float32)
 _CLUTTER_GREY = 0.2
-_SKY_RGB_ZENITH = np.array([0.35, 0.55, 0.9])
-_SKY_RGB_HORIZON = np.array([0.78, 0.85, 0.95])
-
-#: Corner pairs of the 12 box edges, corners numbered as in ``CityRenderer._box_corners``
+#: Corner pairs of the 12 box edges, corners numbered as in :func:`vgraph.datasets.city.box_corners`
 #: (bit 2: north, bit 1: east, bit 0: down).
 _EDGES = np.array([[i, i | bit] for i in range(8) for bit in (1, 2, 4) if not i & bit])
+#: Clutter nearer than this along the optical axis is not drawn, m.
+_CLUTTER_MIN_DEPTH_M = 1.0
 
 
-# ---------------------------------------------------------------------------------------------
-# Procedural texture (all functions take and return float32 arrays of one shape)
-
-
-def _hash01(i, j, seed):
-    """Uniform value in [0, 1) for integer cell ``(i, j)`` (murmur3 finaliser)."""
-    h = (i.astype(np.int64) * 73856093) ^ (j.astype(np.int64) * 19349663) ^ (seed * 83492791)
-    h = (h & 0xFFFFFFFF).astype(np.uint32)
-    h ^= h >> np.uint32(16)
-    h *= np.uint32(0x85EBCA6B)
-    h ^= h >> np.uint32(13)
-    h *= np.uint32(0xC2B2AE35)
-    h ^= h >> np.uint32(16)
-    return h.astype(np.float32) * np.float32(1.0 / 4294967296.0)
-
-
-def _neighbour_weight(a, W):
-    """Box-filter coverage of the neighbouring cell along one axis.
-
-    ``a`` is the coordinate in cell units, ``W < 1`` the filter width in cell units. Returns the
-    neighbour's index offset (-1 or +1) and its weight in [0, 0.5].
-    """
-    f = a - np.floor(a)
-    left = f < 0.5
-    w_left = np.clip((0.5 * W - f) / W, 0.0, 1.0)
-    w_right = np.clip((f + 0.5 * W - 1.0) / W, 0.0, 1.0)
-    return np.where(left, -1, 1), np.where(left, w_left, w_right)
-
-
-def _fade(W):
-    """Contrast kept by a pattern whose cells are ``W`` filter widths wide: 1 below 0.5, 0 at 1."""
-    return np.clip(2.0 - 2.0 * W, 0.0, 1.0)
-
-
-def cell_noise(u, v, footprint, cell_m, seed):
-    """Random constant-per-cell pattern, box-filtered over the pixel footprint.
+def clutter_points(city):
+    """The clutter the renderer draws: points on no face more than 1 m above the ground.
 
     Parameters
     ----------
-    u, v : array, shape (N,)
-        Surface coordinates, m.
-    footprint : array, shape (N,)
-        Pixel footprint on the surface, m.
-    cell_m : float
-        Cell size, m.
-    seed : int
+    city : object with ``points`` (K, 3) and optionally ``point_face`` (K,), or None
 
     Returns
     -------
-    value : array, shape (N,)
-        In [0, 1], mean 0.5.
+    points : array, shape (C, 3)
+        NED, m; empty for ``None`` or a city without ``points``.
     """
-    a, b = u / cell_m, v / cell_m
-    W = np.maximum(footprint / cell_m, 1e-6)
-    Wc = np.minimum(W, 0.999)
-    i, j = np.floor(a), np.floor(b)
-    di, wi = _neighbour_weight(a, Wc)
-    dj, wj = _neighbour_weight(b, Wc)
-    val = ((1 - wi) * (1 - wj) * _hash01(i, j, seed) + wi * (1 - wj) * _hash01(i + di, j, seed)
-           + (1 - wi) * wj * _hash01(i, j + dj, seed) + wi * wj * _hash01(i + di, j + dj, seed))
-    return 0.5 + (val - 0.5) * _fade(W)
-
-
-def _pulse_integral(x, a, b):
-    """Integral from 0 to ``x`` of the unit-period pulse that is 1 on ``[a, b)``."""
-    n = np.floor(x)
-    return n * (b - a) + np.clip(x - n - a, 0.0, b - a)
-
-
-def pulse_train(u, footprint, period_m, a, b):
-    """Box-filtered periodic pulse: 1 where ``frac(u / period)`` is in ``[a, b)``, else 0.
-
-    Exact for a box filter of width ``footprint``; tends to the duty cycle ``b - a`` as the
-    footprint grows.
-    """
-    W = np.maximum(footprint / period_m, 1e-6)
-    x = u / period_m
-    return (_pulse_integral(x + 0.5 * W, a, b) - _pulse_integral(x - 0.5 * W, a, b)) / W
-
-
-def ground_texture(north, east, footprint):
-    """Grey level of the ground: four octaves of random cells (fields, lots, slabs, tiles)."""
-    g = np.full(north.shape, 0.45, dtype=np.float32)
-    for cell_m, amp, seed in ((60.0, 0.3, 11), (19.0, 0.25, 12), (6.5, 0.2, 13), (2.3, 0.15, 14)):
-        # Each octave is offset so that cell edges of different octaves do not coincide.
-        g += amp * (cell_noise(north + 0.37 * cell_m, east + 0.61 * cell_m, footprint,
-                               cell_m, seed) - 0.5)
-    return g
-
-
-def roof_texture(north, east, footprint, box_index):
-    """Grey level of roofs: per-building tone, slabs and small fixtures."""
-    tone = 0.3 + 0.25 * _hash01(box_index, box_index * 7 + 3, 21)
-    g = tone + 0.25 * (cell_noise(north, east, footprint, 7.0, 22) - 0.5)
-    g += 0.2 * (cell_noise(north + 0.5, east + 1.1, footprint, 2.1, 23) - 0.5)
-    return g
-
-
-def facade_texture(along, height, footprint, box_index):
-    """Grey level of walls: per-building tone, wall panels and windows with random glass.
-
-    Parameters
-    ----------
-    along : array, shape (N,)
-        Horizontal coordinate along the wall (north or east), m.
-    height : array, shape (N,)
-        Height above ground, m.
-    footprint : array, shape (N,)
-        Pixel footprint on the wall, m.
-    box_index : array, shape (N,), int
-        Building of each pixel, seeds its colours.
-    """
-    wall = 0.45 + 0.3 * _hash01(box_index, box_index * 5 + 1, 31)
-    wall = wall + 0.18 * (cell_noise(along, height, footprint, 9.0, 32) - 0.5)
-    bay_m, floor_m = 3.2, 3.6
-    window = (pulse_train(along, footprint, bay_m, 0.2, 0.8)
-              * pulse_train(height, footprint, floor_m, 0.3, 0.8))
-    # Glass brightness per window, faded to its mean once windows fall below the pixel size.
-    cell_i = np.floor(along / bay_m)
-    cell_j = np.floor(height / floor_m)
-    glass = 0.5 + (_hash01(cell_i + 1000 * box_index, cell_j, 33) - 0.5) * _fade(
-        footprint / bay_m)
-    glass = 0.08 + 0.45 * glass
-    return wall * (1.0 - window) + glass * window
+    if city is None or getattr(city, "points", None) is None:
+        return np.zeros((0, 3))
+    pts = np.asarray(city.points, dtype=float).reshape(-1, 3)
+    face = np.asarray(getattr(city, "point_face", np.full(len(pts), -1))).ravel()
+    if len(face) != len(pts):
+        raise ValueError(f"city.point_face has {len(face)} entries for {len(pts)} points")
+    return pts[(face == -1) & (pts[:, 2] < -1.0)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -231,24 +116,10 @@ class CityRenderer:
         self.color = bool(color)
         self.antialias = bool(antialias)
         self.clutter_radius_m = float(clutter_radius_m)
-        self._clutter = np.zeros((0, 3))
-        if clutter and city is not None and getattr(city, "points", None) is not None:
-            pts = np.asarray(city.points, dtype=float).reshape(-1, 3)
-            face = np.asarray(getattr(city, "point_face", np.full(len(pts), -1))).ravel()
-            if len(face) != len(pts):
-                raise ValueError(f"city.point_face has {len(face)} entries for {len(pts)} points")
-            self._clutter = pts[(face == -1) & (pts[:, 2] < -1.0)]
-        # Box bounds in NED: (M, 3) minima and maxima; roofs at down = -height.
-        self._bmin = np.column_stack([boxes[:, 0], boxes[:, 1], -boxes[:, 4]])
-        self._bmax = np.column_stack([boxes[:, 2], boxes[:, 3], np.zeros(len(boxes))])
-        self._corners = self._box_corners()
+        self._clutter = clutter_points(city) if clutter else np.zeros((0, 3))
+        self._bmin, self._bmax = box_bounds(boxes)       # (M, 3) NED; roofs at down = -height
+        self._corners = box_corners(self._bmin, self._bmax)
         self._setup_rays()
-
-    def _box_corners(self):
-        """Corners of every box, shape (M, 8, 3), NED."""
-        sel = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-        lo, hi = self._bmin[:, None, :], self._bmax[:, None, :]
-        return np.where(sel[None, :, :] == 0, lo, hi)
 
     def _setup_rays(self):
         """Undistorted ray of every (sub)pixel, grouped into tiles."""
@@ -292,7 +163,8 @@ class CityRenderer:
         image : array, uint8, shape (H, W) or (H, W, 3) RGB
         """
         o, d, t_best, kind, axis = self._cast(position_ned, R_ned_body)
-        grey, rgb_tint = self._shade(o, d, t_best, kind, axis)
+        grey, rgb_tint = shade_rays(o, d, t_best, kind, axis, self._pixel_angle, self.haze_m,
+                                    self.antialias, self.color)
         img = self._untile(grey, 1)[..., 0]
         if rgb_tint is not None:
             img = self._untile(grey[:, None] * rgb_tint, 3)
@@ -301,33 +173,75 @@ class CityRenderer:
                              interpolation=cv2.INTER_AREA)
         if len(self._clutter):
             depth = self._untile(t_best.ravel(), 1)[..., 0]
-            self._draw_clutter(img, depth, o, np.asarray(R_ned_body, dtype=float)
-                               @ np.asarray(self.camera.R_body_camera, dtype=float))
+            _, px, z = self.visible_clutter(o, R_ned_body, depth)
+            self._draw_clutter(img, px, z)
         if self.blur_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), self.blur_sigma_px)
         return np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
-    def _draw_clutter(self, img, depth, o, R_ned_cam):
-        """Blend a dark Gaussian blob onto ``img`` (float, in place) at each visible clutter point.
+    def pixel_cells(self, pixels):
+        """Row and column of the (sub)pixel of :meth:`cast`'s grid holding each image position.
 
-        ``depth`` is the cast depth per (sub)pixel; a point is hidden where the surface at its
-        pixel is nearer.
+        Parameters
+        ----------
+        pixels : array, shape (N, 2)
+            ``(x_px, y_px)``, OpenCV pixels.
+
+        Returns
+        -------
+        iy, ix : array, shape (N,), int
+            Indices into arrays of shape ``(H * s, W * s)`` (``s`` = supersample), clipped to it.
         """
-        cam, s = self.camera, self.supersample
+        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        s, (H, W) = self.supersample, self._shape
+        return (np.clip(np.round((px[:, 1] + 0.5) * s - 0.5).astype(int), 0, H - 1),
+                np.clip(np.round((px[:, 0] + 0.5) * s - 0.5).astype(int), 0, W - 1))
+
+    def visible_clutter(self, position_ned, R_ned_body, depth):
+        """The clutter points a frame shows: in front, inside the image, not hidden.
+
+        Parameters
+        ----------
+        position_ned : array, shape (3,)
+            Camera position, NED, m.
+        R_ned_body : array, shape (3, 3)
+            Body-to-NED rotation.
+        depth : array, shape (H * s, W * s)
+            The frame's depth per (sub)pixel, as from :meth:`cast`; a point is hidden where the
+            surface at its (sub)pixel is nearer.
+
+        Returns
+        -------
+        points : array, shape (C, 3)
+            NED, m.
+        pixels : array, shape (C, 2)
+            Where they project, OpenCV pixels.
+        z : array, shape (C,)
+            Their depth along the optical axis, m.
+        """
+        cam = self.camera
+        o = np.asarray(position_ned, dtype=float).reshape(-1)
+        R_ned_cam = (np.asarray(R_ned_body, dtype=float)
+                     @ np.asarray(cam.R_body_camera, dtype=float))
         p = (self._clutter - o) @ R_ned_cam
-        front = p[:, 2] > 1.0
-        p = p[front]
+        front = p[:, 2] > _CLUTTER_MIN_DEPTH_M
+        pts, p = self._clutter[front], p[front]
         if not len(p):
-            return
+            return pts, np.zeros((0, 2)), np.zeros(0)
         px = cam.project(p)
         ok = cam.in_image(px)
-        px, z = px[ok], p[ok, 2]
-        iy = np.clip(np.round((px[:, 1] + 0.5) * s - 0.5).astype(int), 0, depth.shape[0] - 1)
-        ix = np.clip(np.round((px[:, 0] + 0.5) * s - 0.5).astype(int), 0, depth.shape[1] - 1)
+        pts, px, z = pts[ok], px[ok], p[ok, 2]
+        iy, ix = self.pixel_cells(px)
         seen = depth[iy, ix] > z
+        return pts[seen], px[seen], z[seen]
+
+    def _draw_clutter(self, img, px, z):
+        """Blend a dark Gaussian blob onto ``img`` (float, in place) at each visible clutter point
+        (pixels ``px`` (C, 2), depths ``z`` (C,) from :meth:`visible_clutter`)."""
+        cam = self.camera
         sigma = np.maximum(np.sqrt(cam.fx * cam.fy) * self.clutter_radius_m / z, 0.8)
         H, W = img.shape[:2]
-        for (x, y), sg in zip(px[seen], sigma[seen]):
+        for (x, y), sg in zip(px, sigma):
             r = int(np.ceil(3 * sg))
             x0, x1 = max(int(np.floor(x)) - r, 0), min(int(np.floor(x)) + r + 2, W)
             y0, y1 = max(int(np.floor(y)) - r, 0), min(int(np.floor(y)) + r + 2, H)
@@ -351,13 +265,57 @@ class CityRenderer:
         Returns
         -------
         kind : array, int, shape (H * s, W * s)
-            -1 sky, -2 ground, ``m >= 0`` box ``m`` of ``city.boxes`` (``s`` = supersample).
+            :data:`SKY`, :data:`GROUND`, or ``m >= 0``: box ``m`` of ``city.boxes``
+            (``s`` = supersample).
         depth : array, shape (H * s, W * s)
             Depth of the hit along the optical axis (OpenCV camera z), m; inf for sky.
         """
         _, _, t_best, kind, _ = self._cast(position_ned, R_ned_body)
         return (self._untile(kind.ravel(), 1)[..., 0],
                 self._untile(t_best.ravel().astype(float), 1)[..., 0])
+
+    def cast_rays(self, position_ned, rays_ned):
+        """Nearest hit of any rays with the ground and the boxes, in double precision.
+
+        :meth:`cast` works in single precision on the pixel grid; this casts given rays (e.g.
+        through a track's sub-pixel position) into the same world exactly.
+
+        Parameters
+        ----------
+        position_ned : array, shape (3,)
+            Ray origin, NED, m.
+        rays_ned : array, shape (N, 3)
+            Ray directions, NED, scaled to unit optical-axis component (so ``t`` is a depth).
+
+        Returns
+        -------
+        t : array, shape (N,)
+            Depth of the hit along the optical axis, m; inf for sky.
+        kind : array, shape (N,), int
+            Box index, :data:`GROUND` or :data:`SKY`.
+        """
+        o = np.asarray(position_ned, dtype=float).reshape(-1)
+        d = np.asarray(rays_ned, dtype=float).reshape(-1, 3)
+        t = np.full(len(d), np.inf)
+        kind = np.full(len(d), SKY, dtype=int)
+        if o[2] < 0:
+            g = d[:, 2] > 0
+            t[g] = -o[2] / d[g, 2]
+            kind[g] = GROUND
+        bmin, bmax = self._bmin, self._bmax
+        if len(bmin) and len(d):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t1 = (bmin[None] - o) / d[:, None, :]                      # (N, M, 3)
+                t2 = (bmax[None] - o) / d[:, None, :]
+            t_in = np.max(np.fmin(t1, t2), axis=2)
+            t_out = np.min(np.fmax(t1, t2), axis=2)
+            t_box = np.where((t_in <= t_out) & (t_in > 0), t_in, np.inf)
+            m = np.argmin(t_box, axis=1)
+            tb = t_box[np.arange(len(d)), m]
+            nearer = tb < t
+            t[nearer] = tb[nearer]
+            kind[nearer] = m[nearer]
+        return t, kind
 
     def _cast(self, position_ned, R_ned_body):
         """Ray origin, NED rays (T, P, 3), and per ray: parameter t, kind and hit axis."""
@@ -371,7 +329,7 @@ class CityRenderer:
         T, P, _ = d.shape
         # Rays have unit optical-axis component, so t is the depth along the optical axis.
         t_best = np.full((T, P), np.inf, dtype=np.float32)
-        kind = np.full((T, P), -1, dtype=np.int32)     # -1 sky, -2 ground, >= 0 box index
+        kind = np.full((T, P), SKY, dtype=np.int32)    # or GROUND, or a box index >= 0
         axis = np.zeros((T, P), dtype=np.int8)
 
         # Ground plane down = 0, seen from above.
@@ -380,7 +338,7 @@ class CityRenderer:
                 tg = np.float32(-o[2]) / d[..., 2]
             hit = d[..., 2] > 0
             t_best[hit] = tg[hit]
-            kind[hit] = -2
+            kind[hit] = GROUND
             axis[hit] = 2
         self._cast_boxes(o, R_ned_cam, d, t_best, kind, axis)
         return o, d, t_best, kind, axis
@@ -461,59 +419,6 @@ class CityRenderer:
         sub_axis[hit] = ax[hit]
         axis[idx] = sub_axis
 
-    def _shade(self, o, d, t_best, kind, axis):
-        """Grey level of every ray (flat arrays) and, for colour, the kind of each ray."""
-        d = d.reshape(-1, 3)
-        t = t_best.ravel()
-        kind = kind.ravel()
-        axis = axis.ravel()
-        grey = np.empty(t.shape, dtype=np.float32)
-        dnorm = np.sqrt(np.sum(d * d, axis=1))
-        sky = kind == -1
-        # Sky: brighter towards the horizon; no texture, nothing to track.
-        elev = np.clip(-d[sky, 2] / dnorm[sky], 0.0, 1.0)
-        grey[sky] = _SKY_HORIZON + (_SKY_ZENITH - _SKY_HORIZON) * elev
-        solid = ~sky
-        ts = t[solid]
-        p = o.astype(np.float32) + ts[:, None] * d[solid]
-        ax = axis[solid]
-        # Footprint: ray spacing at the hit, stretched by the incidence on the surface.
-        cos_inc = np.abs(np.take_along_axis(d[solid], ax[:, None].astype(np.int64), axis=1)[:, 0])
-        cos_inc = np.maximum(cos_inc / dnorm[solid], 0.05)
-        foot = (ts * dnorm[solid] * self._pixel_angle / cos_inc).astype(np.float32)
-        if not self.antialias:
-            foot = np.full_like(foot, 1e-6)
-        g = np.empty(ts.shape, dtype=np.float32)
-        k = kind[solid]
-        ground = k == -2
-        g[ground] = ground_texture(p[ground, 0], p[ground, 1], foot[ground])
-        roof = (k >= 0) & (ax == 2)
-        g[roof] = roof_texture(p[roof, 0], p[roof, 1], foot[roof], k[roof])
-        wall_n = (k >= 0) & (ax == 0)     # wall facing north or south: along east
-        g[wall_n] = facade_texture(p[wall_n, 1], -p[wall_n, 2], foot[wall_n], k[wall_n])
-        wall_e = (k >= 0) & (ax == 1)     # wall facing east or west: along north
-        g[wall_e] = facade_texture(p[wall_e, 0], -p[wall_e, 2], foot[wall_e], k[wall_e])
-        # Faces lit by a low sun from the south-east, so adjacent walls of one building differ.
-        sign = np.take_along_axis(d[solid], ax[:, None].astype(np.int64), axis=1)[:, 0] > 0
-        g = g * _FACE_LIGHT[ax.astype(np.int64) * 2 + sign.astype(np.int64)]
-        if self.haze_m:
-            h = np.exp(-(ts * dnorm[solid]) / self.haze_m).astype(np.float32)
-            g = g * h + _SKY_HORIZON * (1.0 - h)
-        else:
-            h = None
-        grey[solid] = g
-        if not self.color:
-            return grey, None
-        tint = np.empty((t.size, 3), dtype=np.float32)
-        tint[sky] = (_SKY_RGB_HORIZON + np.outer(elev, _SKY_RGB_ZENITH - _SKY_RGB_HORIZON)
-                     ) / grey[sky, None]
-        tint_solid = np.where(ground[:, None], _RGB_TINT["ground"],
-                              np.where(roof[:, None], _RGB_TINT["roof"], _RGB_TINT["facade"]))
-        if h is not None:    # haze drifts the tint towards neutral
-            tint_solid = tint_solid * h[:, None] + (1.0 - h[:, None])
-        tint[solid] = tint_solid
-        return grey, tint
-
     def _untile(self, a, c):
         """Image layout (H * s, W * s, c) of a flat tile-major per-ray array."""
         nty, ntx, Hp, Wp = self._tiles_shape
@@ -541,7 +446,7 @@ def render_frame(camera, city, position_ned, R_ned_body, **options):
     return CityRenderer(camera, city, **options).render(position_ned, R_ned_body)
 
 
-_POSE_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "phi_rad", "theta_rad", "psi_rad")
+_POSE_COLUMNS = ("t_s",) + TRUTH_POSITION_COLUMNS + TRUTH_EULER_COLUMNS
 
 
 def render_frames(camera, city, truth, out_dir, progress=False, **options):
@@ -585,10 +490,9 @@ def render_frames(camera, city, truth, out_dir, progress=False, **options):
     if progress:
         from tqdm import tqdm
         rows = tqdm(rows, desc="render", unit="frame")
-    R = frames.rotation_ned_from_body(cols["phi_rad"], cols["theta_rad"], cols["psi_rad"])
+    pos, R = truth_poses(cols)
     for k in rows:
-        pos = (cols["north_m"][k], cols["east_m"][k], cols["down_m"][k])
-        img = renderer.render(pos, R[k])
+        img = renderer.render(pos[k], R[k])
         rel = f"frames/{k:06d}.png"
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)

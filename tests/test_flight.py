@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import yaml
 
-from vgraph.datasets.flight import TRUTH_COLUMNS, simulate_flight
+from vgraph.datasets.flight import SIMULATED_TRUTH_COLUMNS, simulate_flight
 from vgraph.datasets.scenario import ScenarioError, list_scenarios, load_scenario, scenario_from_dict
 from vgraph.factors.frames import rotation_ned_from_body
 
@@ -36,7 +36,7 @@ def test_paper_climbs_aggressively(paper_truth):
 
 
 def test_truth_columns_and_frame_times(paper_truth):
-    assert set(TRUTH_COLUMNS) <= set(paper_truth)
+    assert set(SIMULATED_TRUTH_COLUMNS) <= set(paper_truth)
     t = paper_truth["t_s"]
     np.testing.assert_allclose(np.diff(t), 1.0 / 30.0, rtol=1e-12)
     assert t[0] == 0.0 and abs(t[-1] - 20.0) < 1e-9

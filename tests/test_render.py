@@ -7,8 +7,8 @@ import pytest
 
 from vgraph.datasets.camera import CameraModel
 from vgraph.datasets.flightlog import read_frames, write_frames
-from vgraph.datasets.render import (CityRenderer, cell_noise, pulse_train, render_frame,
-                                    render_frames)
+from vgraph.datasets.render import CityRenderer, render_frame, render_frames
+from vgraph.datasets.shading import cell_noise, pulse_train
 from vgraph.factors.frames import rotation_ned_from_body
 
 

@@ -11,6 +11,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from vgraph.datasets.city import is_ground_point
+
 #: Line styles of the methods, the paper's where it has one (J1 dashed magenta, J2 dotted blue,
 #: J3 dash-dot red); other names cycle through the rest.
 METHOD_STYLES = {
@@ -223,7 +225,7 @@ def plot_trajectory(truth, city, path, title="Trajectory through the city", labe
                                 edgecolor="0.3", facecolor=cmap(0.25 + 0.6 * b[4] / hmax)))
     if city is not None:
         pts = np.asarray(city.points)
-        ground = (np.asarray(city.point_face) < 0) & (np.abs(pts[:, 2]) < 1e-9)
+        ground = is_ground_point(pts, city.point_face)
         top.plot(pts[ground, 1], pts[ground, 0], ".", color="tab:green", markersize=1.0,
                  alpha=0.4, label="ground features")
     top.plot(east, north, color="tab:red", linewidth=2.0, label="flight path")
