@@ -15,6 +15,9 @@ percentile 9.5 px (drift grows with a track's age: median 0.13 px after one fram
 (per-frame) and 0.55/0.48 deg (smoother). From the exact tracks the same estimators give
 0.004/0.0005/0.0005 rad/s and 0.13/0.05 deg (per-frame J3).
 """
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import yaml
@@ -23,11 +26,15 @@ from vgraph.datasets.city import build_city
 from vgraph.datasets.flightlog import read_log, read_tracks
 from vgraph.datasets.scenario import load_scenario
 from vgraph.datasets.simulate import simulate
-from vgraph import tracking_report as tr
 from vgraph.evaluate import evaluate
 from vgraph.pipeline import estimate_log
 from vgraph.results import estimates_to_columns
 from vgraph.tracker import EXACT_TRACKS_FILE, track_log
+
+# The tracking report is a benchmark (benchmarks/report_tracking.py, tracked_flight.py beside it).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import report_tracking as report  # noqa: E402
+import tracked_flight as tr  # noqa: E402
 
 SCENARIO = {
     "name": "short-roll",
@@ -128,11 +135,11 @@ def test_report_runs_on_a_short_cut(tmp_path, flight):
                                        seconds=0.5)
     assert len(short.truth["t_s"]) == 16
     assert short.exact.tracks["frame"].max() == 15
-    report = tr.tracking_report(short, 60, estimators=(("J3", "j3", "frame"),))
-    stats = report.tracked_stats
+    result = report.tracking_report(short, 60, estimators=(("J3", "j3", "frame"),))
+    stats = result.tracked_stats
     assert stats["per_frame"].sum() == len(short.tracked.tracks["frame"])
     assert np.all(stats["lifetime_frames"] >= 2)                  # single sightings dropped
-    text = tr.format_tracking_report(report)
+    text = report.format_tracking_report(result)
     for needle in ("tracks per frame: median", "track lifetime, 90th pct [s]", "95th pct",
                    "J3 ", "exact noise-free features | tracked features"):
         assert needle in text
@@ -148,3 +155,14 @@ def test_bad_input_is_rejected(flight):
         tr.frame_rows(log.truth, [0.5 / 30])
     with pytest.raises(ValueError, match="max_features"):
         tr.simulate_tracked_flight(flight["scenario"], "unused", max_features=0)
+
+
+def test_report_command_line_takes_positive_numbers(capsys):
+    args = report.build_parser().parse_args(["--max-features", "40", "--seconds", "0.5"])
+    assert (args.max_features, args.seconds, args.scenario) == (40, 0.5, "paper")
+    for bad, message in ((["--max-features", "0"], "must be positive: '0'"),
+                         (["--max-features", "2.5"], "not a whole number: '2.5'"),
+                         (["--seconds", "soon"], "not a number: 'soon'")):
+        with pytest.raises(SystemExit):
+            report.build_parser().parse_args(bad)
+        assert message in capsys.readouterr().err

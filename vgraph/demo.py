@@ -11,16 +11,15 @@ from pathlib import Path
 
 import numpy as np
 
+from vgraph.evaluate import QUANTITIES as EVALUATED
 from vgraph.evaluate import evaluate
-from vgraph.flow import log_flows
-from vgraph.pipeline import estimate_flows
-from vgraph.results import estimates_to_columns
+from vgraph.pipeline import run_estimators
 
 #: (label, method, mode) of every estimator the demo runs.
 ESTIMATORS = (("J1", "j1", "frame"), ("J2", "j2", "frame"), ("J3", "j3", "frame"),
               ("J3 smoother", "j3", "smoother"), ("J3 fixed-lag", "j3", "fixed-lag"))
 
-QUANTITIES = ("p", "q", "r", "alpha", "beta")
+QUANTITIES = tuple(EVALUATED)     # p, q, r, alpha, beta
 
 #: The paper's Tables 1 and 2: 2-norm of total error, rates in rad/s, angles in deg.
 PAPER_TWO_NORM = {
@@ -53,16 +52,12 @@ def _say(message, progress):
 
 def run_case(name, log, progress=False, estimators=ESTIMATORS, clock=time.process_time):
     """Run every estimator on one log and evaluate it; each is timed by ``clock`` (CPU time by
-    default), flow from tracks excluded."""
+    default), flow from tracks excluded (:func:`vgraph.pipeline.run_estimators`)."""
     case = CaseResult(name, log)
-    flows = log_flows(log)
-    for label, method, mode in estimators:
-        _say(f"[{name}] {label}", progress)
-        start = clock()
-        est = estimate_flows(flows, log.camera, method=method, mode=mode, progress=progress)
-        case.seconds[label] = clock() - start
-        case.estimates[label] = estimates_to_columns(est)
-        case.errors[label] = evaluate(case.estimates[label], log.truth)
+    for label, run in run_estimators(log, estimators, progress, clock, name=name).items():
+        case.seconds[label] = run.seconds
+        case.estimates[label] = run.estimates
+        case.errors[label] = evaluate(run.estimates, log.truth)
     return case
 
 

@@ -1,4 +1,8 @@
 """From a flight log to estimates: flow from tracks, then the chosen estimator."""
+import sys
+import time
+from typing import NamedTuple
+
 from vgraph.flow import log_flows
 
 MODES = ("frame", "smoother", "isam2", "fixed-lag")
@@ -69,3 +73,44 @@ def estimate_log(log, **kwargs):
     Keyword arguments as :func:`estimate_flows`.
     """
     return estimate_flows(log_flows(log), log.camera, **kwargs)
+
+
+class EstimatorRun(NamedTuple):
+    """One estimator's result on one log."""
+
+    estimates: dict     #: estimates table (:func:`vgraph.results.estimates_to_columns`)
+    seconds: float      #: time of the estimator alone (flow from tracks excluded), s
+
+
+def run_estimators(log, estimators, progress=False, clock=time.process_time, name=""):
+    """Run several estimators on one log, each timed, sharing the flow from tracks.
+
+    Parameters
+    ----------
+    log : vgraph.datasets.flightlog.FlightLog
+    estimators : sequence of (label, method, mode)
+        ``method`` and ``mode`` as :func:`estimate_flows`.
+    progress : bool
+        A message per estimator (``[name] label``) and progress bars on stderr.
+    clock : callable
+        Returns seconds; CPU time by default (``time.perf_counter`` for wall time).
+    name : str
+        Names the log in the progress messages.
+
+    Returns
+    -------
+    runs : dict
+        label -> :class:`EstimatorRun`, in the order of ``estimators``.
+    """
+    from vgraph.results import estimates_to_columns
+
+    flows = log_flows(log)
+    runs = {}
+    for label, method, mode in estimators:
+        if progress:
+            print(f"[{name}] {label}", file=sys.stderr, flush=True)
+        start = clock()
+        est = estimate_flows(flows, log.camera, method=method, mode=mode, progress=progress)
+        seconds = clock() - start
+        runs[label] = EstimatorRun(estimates_to_columns(est), seconds)
+    return runs
