@@ -126,7 +126,7 @@ def simulate_tracked_flight(scenario, out_dir, max_features=300, seconds=None, p
     -------
     TrackedFlight
     """
-    from vgraph.datasets.flightlog import TRACKS_FILE, read_log, write_log
+    from vgraph.datasets.flightlog import FRAMES_DIR, TRACKS_FILE, read_log, write_log
     from vgraph.datasets.render import render_frames
     from vgraph.datasets.scenario import Scenario, load_scenario
     from vgraph.datasets.simulate import log_from_scene, simulate_scene
@@ -149,7 +149,7 @@ def simulate_tracked_flight(scenario, out_dir, max_features=300, seconds=None, p
     exact.path = str(out)
     wall["simulate"] = time.perf_counter() - start
     start = time.perf_counter()
-    say(f"rendering {len(truth['t_s'])} frames into {out / 'frames'}", progress)
+    say(f"rendering {len(truth['t_s'])} frames into {out / FRAMES_DIR}", progress)
     render_frames(sc.camera, city, truth, out, progress=progress, **(render_options or {}))
     wall["render"] = time.perf_counter() - start
     start = time.perf_counter()

@@ -40,9 +40,11 @@ import numpy as np
 import yaml
 
 from vgraph.datasets.camera import CameraModel
-from vgraph.datasets.flightlog import LogFormatError, write_camera, write_truth
-from vgraph.datasets.flightlog import write_frames
+from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, TRUTH_FILE,
+                                       LogFormatError, frame_file, write_camera, write_frames,
+                                       write_truth)
 from vgraph.factors import frames as axes
+
 
 @dataclass
 class EurocImport:
@@ -347,14 +349,14 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
                    f"{img_paths[0].name} is {first.shape[1]} x {first.shape[0]}")
 
     out_dir = Path(out_dir)
-    (out_dir / "frames").mkdir(parents=True, exist_ok=True)
+    (out_dir / FRAMES_DIR).mkdir(parents=True, exist_ok=True)
     files = []
     it = enumerate(img_paths)
     if progress:
         from tqdm import tqdm
         it = tqdm(it, total=len(img_paths), desc="import", unit="frame")
     for k, src in it:
-        rel = f"frames/{k:06d}{src.suffix.lower()}"
+        rel = frame_file(k, src.suffix.lower())
         dst = out_dir / rel
         if dst.is_symlink() or dst.exists():
             dst.unlink()
@@ -366,7 +368,7 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
     t_rel = ts_img - ts_img[0]
     frames = {"frame": np.arange(len(files)), "t_s": t_rel, "file": np.array(files, dtype=object)}
     truth = {"t_s": t_rel, "p_rad_s": w[:, 0], "q_rad_s": w[:, 1], "r_rad_s": w[:, 2]}
-    write_camera(out_dir / "camera.yaml", cam)
-    write_frames(out_dir / "frames.csv", frames)
-    write_truth(out_dir / "truth.csv", truth)
+    write_camera(out_dir / CAMERA_FILE, cam)
+    write_frames(out_dir / FRAMES_FILE, frames)
+    write_truth(out_dir / TRUTH_FILE, truth)
     return EurocImport(camera=cam, frames=frames, truth=truth, n_dropped=int((~keep).sum()))

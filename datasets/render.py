@@ -32,7 +32,8 @@ import cv2
 import numpy as np
 
 from vgraph.datasets.city import GROUND, SKY, box_bounds, box_corners
-from vgraph.datasets.flightlog import TRUTH_EULER_COLUMNS, TRUTH_POSITION_COLUMNS, write_frames
+from vgraph.datasets.flightlog import (FRAMES_DIR, FRAMES_FILE, TRUTH_EULER_COLUMNS,
+                                       TRUTH_POSITION_COLUMNS, frame_file, write_frames)
 from vgraph.datasets.observe import truth_poses
 from vgraph.datasets.shading import shade_rays
 
@@ -483,7 +484,7 @@ def render_frames(camera, city, truth, out_dir, progress=False, **options):
     if not all(np.all(np.isfinite(v)) for v in cols.values()):
         raise ValueError("truth pose columns contain non-finite values")
     out_dir = Path(out_dir)
-    (out_dir / "frames").mkdir(parents=True, exist_ok=True)
+    (out_dir / FRAMES_DIR).mkdir(parents=True, exist_ok=True)
     renderer = CityRenderer(camera, city, **options)
     files = []
     rows = range(n)
@@ -493,7 +494,7 @@ def render_frames(camera, city, truth, out_dir, progress=False, **options):
     pos, R = truth_poses(cols)
     for k in rows:
         img = renderer.render(pos[k], R[k])
-        rel = f"frames/{k:06d}.png"
+        rel = frame_file(k)
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
         if not cv2.imwrite(str(out_dir / rel), img):
@@ -501,5 +502,5 @@ def render_frames(camera, city, truth, out_dir, progress=False, **options):
         files.append(rel)
     table = {"frame": np.arange(n, dtype=int), "t_s": cols["t_s"].copy(),
              "file": np.array(files, dtype=object)}
-    write_frames(out_dir / "frames.csv", table)
+    write_frames(out_dir / FRAMES_FILE, table)
     return table

@@ -51,6 +51,12 @@ def test_camera_round_trip_is_exact(tmp_path, rng, trim):
     assert isinstance(back.width, int) and back.trim_speed_m_s == trim
 
 
+def test_camera_file_holds_its_keys_in_order():
+    from vgraph.datasets.camera_yaml import CAMERA_KEYS, CAMERA_REQUIRED_KEYS
+    assert tuple(fl.camera_to_dict(CameraModel.from_fov(trim_speed_m_s=90.0))) == CAMERA_KEYS
+    assert set(CAMERA_REQUIRED_KEYS) == set(CAMERA_KEYS) - {"distortion", "trim_speed_m_s"}
+
+
 def test_camera_defaults_when_optional_keys_absent(tmp_path):
     path = _write(tmp_path, "camera.yaml", "width: 640\nheight: 480\nfx: 500\nfy: 500\n"
                   "cx: 320\ncy: 240\nR_body_camera: [[0, 0, 1], [1, 0, 0], [0, 1, 0]]\n")

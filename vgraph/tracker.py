@@ -337,16 +337,17 @@ def track_log(log_dir, max_features=300, progress=False, **options):
     -------
     tracks : table, as written
     """
-    from vgraph.datasets.flightlog import LogFormatError, read_frames, write_tracks
+    from vgraph.datasets.flightlog import (FRAMES_FILE, TRACKS_FILE, LogFormatError, read_frames,
+                                           write_tracks)
 
     log_dir = Path(log_dir)
-    frames = read_frames(log_dir / "frames.csv")
+    frames = read_frames(log_dir / FRAMES_FILE)
     paths = [log_dir / f for f in frames["file"]]
     missing = [p for p in paths if not p.is_file()]
     if missing:
-        raise LogFormatError(f"{missing[0]}: frame listed in {log_dir / 'frames.csv'} is missing "
+        raise LogFormatError(f"{missing[0]}: frame listed in {log_dir / FRAMES_FILE} is missing "
                              f"({len(missing)} missing in all)")
-    tracks_path = log_dir / "tracks.csv"
+    tracks_path = log_dir / TRACKS_FILE
     exact_path = log_dir / EXACT_TRACKS_FILE
     if tracks_path.exists() and not _written_by_tracker(log_dir, tracks_path):
         if exact_path.exists() and _digest(exact_path) != _digest(tracks_path):

@@ -1,0 +1,144 @@
+"""``camera.yaml``, the camera of a log: reading, checking and writing a :class:`CameraModel`.
+
+Keys: ``width``, ``height`` (pixels); ``fx``, ``fy``, ``cx``, ``cy`` (pixels); optional
+``distortion`` (OpenCV order ``k1 k2 p1 p2 k3``); ``R_body_camera`` (3x3 list of rows whose columns
+are the camera's OpenCV x, y, z axes in body axes); optional ``trim_speed_m_s``. Errors are
+:class:`~vgraph.datasets.csv_tables.LogFormatError` naming the file and the key's line.
+"""
+import math
+import numbers
+import os
+
+import numpy as np
+import yaml
+
+from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.csv_tables import LogFormatError, location, read_text, replace_file
+from vgraph.factors import frames
+
+#: Keys of ``camera.yaml``, in file order.
+CAMERA_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "distortion", "R_body_camera",
+               "trim_speed_m_s")
+#: Keys ``camera.yaml`` must have (the others default to no distortion and no trim speed).
+CAMERA_REQUIRED_KEYS = tuple(k for k in CAMERA_KEYS if k not in ("distortion", "trim_speed_m_s"))
+
+
+def _yaml_key_lines(text):
+    """1-based line of each top-level key of a YAML mapping (empty if not a mapping)."""
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return {}
+    if not isinstance(node, yaml.MappingNode):
+        return {}
+    return {k.value: k.start_mark.line + 1 for k, _ in node.value if hasattr(k, "value")}
+
+
+def _is_number(x):
+    """A real number that is not a bool."""
+    return isinstance(x, numbers.Real) and not isinstance(x, bool)
+
+
+def read_camera(path):
+    """Read ``camera.yaml`` into a :class:`~vgraph.datasets.camera.CameraModel`.
+
+    Raises
+    ------
+    LogFormatError
+        Missing file, YAML syntax error or not a mapping, missing/unknown keys, non-numeric or
+        non-finite values, non-positive size or focal length, distortion not of length 5,
+        ``R_body_camera`` not a 3x3 rotation, non-positive trim speed.
+    """
+    path = os.fspath(path)
+    text = read_text(path)
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = mark.line + 1 if mark is not None else None
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise LogFormatError(f"{location(path, line)}: YAML syntax error: {problem}") from None
+    if not isinstance(data, dict):
+        raise LogFormatError(f"{location(path, 1)}: expected a YAML mapping of camera parameters, "
+                             f"got {type(data).__name__}")
+    key_line = _yaml_key_lines(text)
+
+    def fail(key, problem):
+        raise LogFormatError(f"{location(path, key_line.get(key, 1))}: {problem}")
+
+    for key in data:
+        if key not in CAMERA_KEYS:
+            fail(key, f"unknown key {key!r} (known: {', '.join(CAMERA_KEYS)})")
+    for key in CAMERA_REQUIRED_KEYS:
+        if key not in data:
+            fail(None, f"missing key {key!r}")
+
+    def number(key, positive=False, integer=False):
+        x = data[key]
+        if not _is_number(x):
+            fail(key, f"{key} must be a number, got {x!r}")
+        if not math.isfinite(x):
+            fail(key, f"{key} must be finite, got {x!r}")
+        if integer and x != int(x):
+            fail(key, f"{key} must be an integer, got {x!r}")
+        if positive and x <= 0:
+            fail(key, f"{key} must be positive, got {x!r}")
+        return int(x) if integer else float(x)
+
+    width = number("width", positive=True, integer=True)
+    height = number("height", positive=True, integer=True)
+    fx, fy = number("fx", positive=True), number("fy", positive=True)
+    cx, cy = number("cx"), number("cy")
+
+    dist = data.get("distortion")
+    if dist is None:
+        dist = [0.0] * 5
+    if not isinstance(dist, list) or len(dist) != 5:
+        fail("distortion", f"distortion must be a list of 5 numbers (k1 k2 p1 p2 k3), "
+                           f"got {dist!r}")
+    if not all(_is_number(d) and math.isfinite(d) for d in dist):
+        fail("distortion", f"distortion must hold finite numbers, got {dist!r}")
+
+    R = data["R_body_camera"]
+    if (not isinstance(R, list) or len(R) != 3
+            or not all(isinstance(row, list) and len(row) == 3 for row in R)
+            or not all(_is_number(x) for row in R for x in row)):
+        fail("R_body_camera", f"R_body_camera must be a 3x3 list of rows of numbers, got {R!r}")
+    R = np.array(R, dtype=float)
+    if not frames.is_rotation(R):
+        dev = (float(np.abs(R.T @ R - np.eye(3)).max()) if np.all(np.isfinite(R))
+               else float("nan"))
+        fail("R_body_camera", f"R_body_camera is not a rotation (max |R^T R - I| = {dev:.3g}, "
+                              f"det = {np.linalg.det(R) if np.all(np.isfinite(R)) else 'nan'}); "
+                              "give at least 7 significant digits")
+
+    trim = data.get("trim_speed_m_s")
+    if trim is not None:
+        trim = number("trim_speed_m_s", positive=True)
+    return CameraModel(width=width, height=height, fx=fx, fy=fy, cx=cx, cy=cy,
+                       R_body_camera=R, distortion=np.array(dist, dtype=float),
+                       trim_speed_m_s=trim)
+
+
+def camera_to_dict(camera):
+    """Plain-Python mapping of a camera as stored in ``camera.yaml``."""
+    d = {
+        "width": int(camera.width), "height": int(camera.height),
+        "fx": float(camera.fx), "fy": float(camera.fy),
+        "cx": float(camera.cx), "cy": float(camera.cy),
+        "distortion": [float(x) for x in np.asarray(camera.distortion, dtype=float).ravel()],
+        "R_body_camera": [[float(x) for x in row]
+                          for row in np.asarray(camera.R_body_camera, dtype=float)],
+    }
+    if camera.trim_speed_m_s is not None:
+        d["trim_speed_m_s"] = float(camera.trim_speed_m_s)
+    return d
+
+
+def write_camera(path, camera):
+    """Write a :class:`~vgraph.datasets.camera.CameraModel` to ``camera.yaml`` (exact floats)."""
+    path = os.fspath(path)
+    # PyYAML writes floats with repr, so the values read back are bit-identical.
+    text = yaml.safe_dump(camera_to_dict(camera), sort_keys=False, default_flow_style=None)
+    # Validate what was written, so a bad camera never reaches disk as a valid-looking file.
+    replace_file(path, text, check=read_camera)
