@@ -226,8 +226,8 @@ def simulate_flight(scenario, steps_per_frame=None):
     Returns
     -------
     truth : table
-        Columns :data:`SIMULATED_TRUTH_COLUMNS`, one row per frame at ``t = k / fps`` for ``k = 0..N``
-        up to the flight's duration. Rates in body axes (rad/s, relative to the earth);
+        Columns :data:`SIMULATED_TRUTH_COLUMNS`, one row per frame at ``t = k / fps`` for
+        ``k = 0..N`` up to the flight's duration. Rates in body axes (rad/s, relative to the earth);
         ``alpha_rad = atan2(w, u)``, ``beta_rad = asin(v / |V|)`` from the logged body velocity
         (JSBSim's own values are ``alpha_jsbsim_rad``/``beta_jsbsim_rad``); roll and heading
         unwrapped; position in the flat-earth NED frame of the module docstring, m; ``nz_g`` the

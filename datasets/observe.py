@@ -11,6 +11,9 @@ from vgraph.datasets.city import box_bounds, box_corners, is_ground_point
 from vgraph.datasets.flightlog import TRUTH_EULER_COLUMNS, TRUTH_POSITION_COLUMNS
 from vgraph.factors.frames import rotation_ned_from_body
 
+#: Kinds of pixel noise: ``uniform`` (half-width given) or ``gaussian`` (standard deviation).
+NOISE_KINDS = ("uniform", "gaussian")
+
 # A point on a face touches its own box at the segment's end; stopping the segment this far
 # short of the point (a fraction of its length) leaves that contact out.
 _SEGMENT_END = 1.0 - 1e-7
@@ -276,6 +279,23 @@ def assign_track_ids(frame, point):
     return track_id
 
 
+def check_noise_kind(kind):
+    """ValueError unless ``kind`` is one of :data:`NOISE_KINDS`."""
+    if kind not in NOISE_KINDS:
+        raise ValueError(f"noise must be {' or '.join(map(repr, NOISE_KINDS))}, got {kind!r}")
+
+
+def check_pixel_noise(noise_px, kind, python_number=False):
+    """ValueError unless ``noise_px`` is a finite number >= 0 and ``kind`` a noise kind.
+
+    ``python_number`` also rejects anything but a Python int or float (before numpy sees it).
+    """
+    if (isinstance(noise_px, bool) or (python_number and not isinstance(noise_px, (int, float)))
+            or not np.isfinite(noise_px) or noise_px < 0):
+        raise ValueError(f"noise_px must be a finite number >= 0, got {noise_px!r}")
+    check_noise_kind(kind)
+
+
 def add_pixel_noise(x_px, y_px, noise_px, kind="uniform", seed=0):
     """Pixel noise on every observation, independently per axis.
 
@@ -292,10 +312,7 @@ def add_pixel_noise(x_px, y_px, noise_px, kind="uniform", seed=0):
     -------
     x_px, y_px : array, shape (N,)
     """
-    if isinstance(noise_px, bool) or not np.isfinite(noise_px) or noise_px < 0:
-        raise ValueError(f"noise_px must be a finite number >= 0, got {noise_px!r}")
-    if kind not in ("uniform", "gaussian"):
-        raise ValueError(f"noise must be 'uniform' or 'gaussian', got {kind!r}")
+    check_pixel_noise(noise_px, kind)
     x = np.asarray(x_px, dtype=float)
     y = np.asarray(y_px, dtype=float)
     if noise_px == 0:

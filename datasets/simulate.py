@@ -1,9 +1,8 @@
 """A whole simulated flight log from a scenario: fly, build the city, film it, add noise."""
-import numpy as np
-
 from vgraph.datasets.city import build_city
 from vgraph.datasets.flight import simulate_flight
-from vgraph.datasets.observe import add_pixel_noise, assign_track_ids, observe_flight
+from vgraph.datasets.observe import (add_pixel_noise, assign_track_ids, check_pixel_noise,
+                                     observe_flight)
 from vgraph.datasets.scenario import Scenario, load_scenario
 
 
@@ -41,11 +40,7 @@ def simulate(scenario, noise_px=0.0, noise="uniform", seed=0, out_dir=None, prog
     """
     from vgraph.datasets.flightlog import write_log
 
-    if isinstance(noise_px, bool) or not isinstance(noise_px, (int, float)) \
-            or not np.isfinite(noise_px) or noise_px < 0:
-        raise ValueError(f"noise_px must be a finite number >= 0, got {noise_px!r}")
-    if noise not in ("uniform", "gaussian"):
-        raise ValueError(f"noise must be 'uniform' or 'gaussian', got {noise!r}")
+    check_pixel_noise(noise_px, noise, python_number=True)    # before flying
     if render and out_dir is None:
         raise ValueError("render=True needs out_dir to write the frames into")
     if not isinstance(scenario, Scenario):

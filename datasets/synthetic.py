@@ -14,6 +14,7 @@ import numpy as np
 
 from vgraph.datasets.camera import CameraModel
 from vgraph.datasets.flightlog import FlightLog
+from vgraph.datasets.observe import check_noise_kind
 from vgraph.factors import frames
 
 
@@ -154,8 +155,7 @@ def make_synthetic_log(n_frames=30, fps=30.0, n_points=300, omega_body=default_o
     if n_frames < 1 or n_points < 0 or substeps < 1 or not fps > 0:
         raise ValueError(f"need n_frames >= 1, n_points >= 0, substeps >= 1 and fps > 0; got "
                          f"{n_frames}, {n_points}, {substeps}, {fps}")
-    if noise not in ("uniform", "gaussian"):
-        raise ValueError(f"noise must be 'uniform' or 'gaussian', got {noise!r}")
+    check_noise_kind(noise)
     if noise_px < 0:
         raise ValueError(f"noise_px must be >= 0, got {noise_px}")
     omega_f, vel_f = _as_function(omega_body, "omega_body"), _as_function(velocity_body,

@@ -81,12 +81,12 @@ def test_axes_follow_truth_and_name_methods_beyond_them(tmp_path, monkeypatch):
     wild = {"t_s": t, "alpha_rad": np.deg2rad(10 * t), "beta_rad": np.zeros(11)}
     wild["alpha_rad"][5] = np.deg2rad(80.0)
     seen = {}
-    original = figures._limit_to_truth
+    original = figures.limit_to_truth
 
     def spy(ax, *args, **kwargs):
         original(ax, *args, **kwargs)
         seen[ax.get_ylabel() or len(seen)] = (ax.get_ylim(), [x.get_text() for x in ax.texts])
-    monkeypatch.setattr(figures, "_limit_to_truth", spy)
+    monkeypatch.setattr(figures, "limit_to_truth", spy)
     figures.plot_wind_angle_estimates(truth, {"J1": wild}, tmp_path / "w.png", sigma=())
     (alpha_lim, alpha_text), (beta_lim, beta_text) = seen.values()
     assert alpha_lim == pytest.approx((-3.0, 13.0)) and alpha_text == ["beyond the axes: J1"]

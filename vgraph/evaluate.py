@@ -28,7 +28,8 @@ def evaluate(estimates, truth, time_tolerance_s=1e-9):
     ----------
     estimates : dict of str -> array, shape (K,)
         ``t_s``, any of ``p_rad_s, q_rad_s, r_rad_s, alpha_rad, beta_rad`` and optionally
-        ``status`` (missing: every frame ok), as from :func:`vgraph.datasets.flightlog.read_estimates`.
+        ``status`` (missing: every frame ok), as from
+        :func:`vgraph.datasets.flightlog.read_estimates`.
     truth : dict of str -> array, shape (M,)
         ``t_s`` (strictly increasing) and any of the same quantity columns. A quantity whose
         column is missing, or entirely NaN, is reported absent. NaN rows of a column are left

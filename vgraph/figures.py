@@ -80,7 +80,7 @@ def _time_series(truth, columns, path, title, estimates=None, sigma=True, n_sigm
         if truth is not None:
             y_truth = _column(truth, col, "truth") * scale
             ax.plot(t_truth, y_truth, label="truth", **_TRUTH_STYLE)
-            _limit_to_truth(ax, y_truth, estimates, col, scale)
+            limit_to_truth(ax, y_truth, estimates, col, scale)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time, s")
@@ -92,9 +92,26 @@ def _time_series(truth, columns, path, title, estimates=None, sigma=True, n_sigm
     return _save(fig, path)
 
 
-def _limit_to_truth(ax, y_truth, estimates, col, scale, floor=3.0):
-    """Keep the axis on the truth's range (padded by 15% of its span, at least ``floor`` display
-    units) so a method's wild frames do not flatten everyone else's; say which methods leave it."""
+def limit_to_truth(ax, y_truth, estimates, col, scale, floor=3.0):
+    """Keep a panel's y axis on the truth's range and name the methods that leave it.
+
+    The range is padded by 15 % of its span, at least ``floor`` display units, so a method's
+    wild frames do not flatten everyone else's.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+    y_truth : array, shape (M,)
+        The truth, display units.
+    estimates : dict
+        Method name -> estimates table (SI units).
+    col : str
+        The column shown.
+    scale : float
+        SI to display units.
+    floor : float
+        Least padding, display units.
+    """
     lo, hi = np.nanmin(y_truth), np.nanmax(y_truth)
     pad = max(0.15 * (hi - lo), floor)
     lo, hi = lo - pad, hi + pad
