@@ -128,8 +128,7 @@ def _rotation_of(path, T, key="T_BS"):
     R = T[:3, :3]
     if not axes.is_rotation(R, tol=1e-3):
         raise _err(path, f"{key} rotation part is not a rotation matrix: {R.tolist()}")
-    U, _, Vt = np.linalg.svd(R)
-    return U @ Vt
+    return axes.nearest_rotation(R)
 
 
 def read_euroc_camera(path):

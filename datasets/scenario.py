@@ -293,8 +293,7 @@ def _read_camera(rd, cam, airspeed):
         rd.fail("camera.R_body_camera", "must be a 3x3 proper rotation matrix "
                 "(columns: OpenCV camera x, y, z in body axes)")
     # Re-orthonormalise so that rounded YAML entries give an exact rotation.
-    U, _, Vt = np.linalg.svd(R)
-    R = U @ Vt
+    R = frames.nearest_rotation(R)
     try:
         dist = np.array(cam.get("distortion", [0.0] * 5), dtype=float)
     except (TypeError, ValueError):

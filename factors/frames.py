@@ -40,6 +40,15 @@ def is_rotation(R, tol=1e-6):
     return bool(np.allclose(R.T @ R, np.eye(3), atol=tol) and abs(np.linalg.det(R) - 1.0) < tol)
 
 
+def nearest_rotation(R):
+    """The rotation matrix nearest to ``R`` (Frobenius norm): ``U @ Vt`` of its SVD.
+
+    For matrices already near a rotation (e.g. printed with a few digits), shape (3, 3).
+    """
+    U, _, Vt = np.linalg.svd(R)
+    return U @ Vt
+
+
 def rotation_ned_from_body(phi, theta, psi):
     """Direction cosines from body to NED axes for Euler angles 3-2-1 (Eq. 2).
 

@@ -95,6 +95,13 @@ def test_translational_flow_radiates_from_foe_and_wind_angles():
     np.testing.assert_allclose(H[0], num, atol=1e-8)
 
 
+def test_nearest_rotation_rounds_printed_matrices_to_rotations(rng):
+    R = _rotation(rng)
+    np.testing.assert_allclose(frames.nearest_rotation(np.round(R, 4)), R, atol=1e-4)
+    assert frames.is_rotation(frames.nearest_rotation(np.round(R, 4)), tol=1e-12)
+    np.testing.assert_allclose(frames.nearest_rotation(R), R, atol=1e-14)
+
+
 def test_is_rotation_rejects_reflections_and_scales():
     assert frames.is_rotation(frames.R_BODY_CAMERA_NOSE)
     assert not frames.is_rotation(np.diag([1.0, 1.0, -1.0]))
