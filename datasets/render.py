@@ -89,8 +89,7 @@ class CityRenderer:
     color : bool
         RGB output instead of grey.
     clutter : bool
-        Draw the city's clutter points (``city.points`` with ``point_face == -1`` more than 1 m
-        above the ground) as blobs; ignored for a city without ``points``.
+        Draw the city's :func:`clutter_points` as blobs; ignored for a city without ``points``.
     clutter_radius_m : float
         World size of a clutter blob (Gaussian sigma), m; never drawn below 0.8 px.
     antialias : bool

@@ -47,6 +47,16 @@ def test_constant_rates_match_closed_form_attitude(synthetic_log):
     np.testing.assert_allclose(_R_ned_body(log.truth), log.R_ned_body, atol=1e-12)
 
 
+@pytest.mark.parametrize("euler0", [(0.1, 0.2, 0.3), (3.0, 0.2, 0.1), (0.2, 1.2, 3.0),
+                                    (3.1, -0.1, -1.6)])
+def test_initial_attitude_is_the_given_euler_angles(euler0):
+    """Every branch of the quaternion from the initial rotation (largest w, x, y or z)."""
+    log = make_synthetic_log(n_frames=2, n_points=5, euler0_rad=euler0)
+    np.testing.assert_allclose(log.R_ned_body[0], _R_ned_body(
+        {"phi_rad": [euler0[0]], "theta_rad": [euler0[1]], "psi_rad": [euler0[2]]})[0],
+        atol=1e-14)
+
+
 def test_wind_angles_and_airspeed_follow_from_velocity(synthetic_log):
     tr = synthetic_log().truth
     V = np.column_stack([tr["u_m_s"], tr["v_m_s"], tr["w_m_s"]])
