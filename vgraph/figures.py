@@ -11,6 +11,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from vgraph.datasets.city import is_ground_point
+
 #: Line styles of the methods, the paper's where it has one (J1 dashed magenta, J2 dotted blue,
 #: J3 dash-dot red); other names cycle through the rest.
 METHOD_STYLES = {
@@ -78,7 +80,7 @@ def _time_series(truth, columns, path, title, estimates=None, sigma=True, n_sigm
         if truth is not None:
             y_truth = _column(truth, col, "truth") * scale
             ax.plot(t_truth, y_truth, label="truth", **_TRUTH_STYLE)
-            _limit_to_truth(ax, y_truth, estimates, col, scale)
+            limit_to_truth(ax, y_truth, estimates, col, scale)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time, s")
@@ -90,9 +92,26 @@ def _time_series(truth, columns, path, title, estimates=None, sigma=True, n_sigm
     return _save(fig, path)
 
 
-def _limit_to_truth(ax, y_truth, estimates, col, scale, floor=3.0):
-    """Keep the axis on the truth's range (padded by 15% of its span, at least ``floor`` display
-    units) so a method's wild frames do not flatten everyone else's; say which methods leave it."""
+def limit_to_truth(ax, y_truth, estimates, col, scale, floor=3.0):
+    """Keep a panel's y axis on the truth's range and name the methods that leave it.
+
+    The range is padded by 15 % of its span, at least ``floor`` display units, so a method's
+    wild frames do not flatten everyone else's.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+    y_truth : array, shape (M,)
+        The truth, display units.
+    estimates : dict
+        Method name -> estimates table (SI units).
+    col : str
+        The column shown.
+    scale : float
+        SI to display units.
+    floor : float
+        Least padding, display units.
+    """
     lo, hi = np.nanmin(y_truth), np.nanmax(y_truth)
     pad = max(0.15 * (hi - lo), floor)
     lo, hi = lo - pad, hi + pad
@@ -223,7 +242,7 @@ def plot_trajectory(truth, city, path, title="Trajectory through the city", labe
                                 edgecolor="0.3", facecolor=cmap(0.25 + 0.6 * b[4] / hmax)))
     if city is not None:
         pts = np.asarray(city.points)
-        ground = (np.asarray(city.point_face) < 0) & (np.abs(pts[:, 2]) < 1e-9)
+        ground = is_ground_point(pts, city.point_face)
         top.plot(pts[ground, 1], pts[ground, 0], ".", color="tab:green", markersize=1.0,
                  alpha=0.4, label="ground features")
     top.plot(east, north, color="tab:red", linewidth=2.0, label="flight path")
