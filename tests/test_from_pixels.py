@@ -7,17 +7,8 @@ through the user's path: ``simulate(..., render=True)`` writes the log and its f
 ``track_log`` tracks them into ``tracks.csv`` (the exact tracks kept in ``tracks_exact.csv``),
 ``read_log`` reads it back and ``estimate_log`` runs per-frame J3 and the J3 smoother.
 
-Measured on this flight when the tolerances below were set: track error median 0.66 px, 95th
-percentile 9.5 px (drift grows with a track's age: median 0.13 px after one frame, 1.9 px after
-20 frames; ground tracks, which expand fastest, drift most); rate RMS errors from tracks
-0.006/0.002/0.005 rad/s (per-frame J3, 41-46 of 46 frames ok) and 0.010/0.003/0.004 rad/s
-(smoother) for p/q/r, with p ranging over 1.23 rad/s; alpha/beta RMS 0.7/1.0-1.25 deg
-(per-frame) and 0.55/0.48 deg (smoother). From the exact tracks the same estimators give
-0.004/0.0005/0.0005 rad/s and 0.13/0.05 deg (per-frame J3).
+The tolerances below were set from measurements on this flight: docs/tuning.md#from-pixels.
 """
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import yaml
@@ -31,10 +22,9 @@ from vgraph.pipeline import estimate_log
 from vgraph.results import estimates_to_columns
 from vgraph.tracker import EXACT_TRACKS_FILE, track_log
 
-# The tracking report is a benchmark (benchmarks/report_tracking.py, tracked_flight.py beside it).
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import report_tracking as report  # noqa: E402
-import tracked_flight as tr  # noqa: E402
+# The tracking report is a benchmark (benchmarks/ is on pytest's pythonpath).
+import report_tracking as report
+import tracked_flight as tr
 
 SCENARIO = {
     "name": "short-roll",

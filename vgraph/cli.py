@@ -3,6 +3,7 @@ import argparse
 import sys
 from collections import Counter
 
+from vgraph.datasets.observe import NOISE_KINDS
 from vgraph.frame import METHODS
 from vgraph.pipeline import MODES
 
@@ -65,7 +66,7 @@ def build_parser():
     p.add_argument("--scenario", default="paper", help="shipped name or YAML file (default paper)")
     p.add_argument("--noise-px", type=_non_negative_float, default=0.0, metavar="PX",
                    help="pixel noise: half-width (uniform) or std (gaussian), px")
-    p.add_argument("--noise", choices=("uniform", "gaussian"), default="uniform")
+    p.add_argument("--noise", choices=NOISE_KINDS, default="uniform")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--render", action="store_true",
                    help="also render the flight to frames/ (for vgraph track)")

@@ -6,13 +6,10 @@ of bins over the features' extent and features are taken round-robin across the 
 order of preference within each bin.
 
 The default preference is a seeded pseudo-random key per track, the same at every frame, not
-the frame's own flow. Preferring the largest measured flow (the obvious reading of "favour
-parallax") picks features whose noise happens to lengthen their flow, and biases the estimate:
-on a synthetic log (2000 features per frame, 0.5 px noise) the smoother with 400 features chosen
-by flow magnitude had mean rate errors of 0.11, 0.19, 0.23 deg/s; chosen by this key,
-0.00, -0.03, 0.01 deg/s (RMS 0.16/0.20/0.25 against 0.09/0.07/0.08; all 2000: 0.05/0.06/0.05).
-Parallax is favoured where it is unbiased: the whitened Eq. 38 residual weighs each feature by
-its translational flow squared, the maximum-likelihood weighting. Keeping a track from frame to
+the frame's own flow: preferring the largest measured flow picks features whose noise happens to
+lengthen their flow, and biases the estimate (docs/tuning.md#feature-selection). Parallax is
+favoured where it is unbiased: the whitened Eq. 38 residual weighs each feature by its
+translational flow squared, the maximum-likelihood weighting. Keeping a track from frame to
 frame also keeps the graph's consecutive frames looking at the same scene. Pass ``score`` to
 prefer something else (the paper's parallax step ranks by parallax after the rates are known).
 """
