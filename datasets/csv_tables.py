@@ -8,8 +8,10 @@ The file kinds themselves (columns, rules) are in :mod:`vgraph.datasets.flightlo
 """
 import csv
 import io
+import math
 import os
 import re
+import stat
 import warnings
 
 import numpy as np
@@ -60,17 +62,50 @@ class RowLocator:
 # Reading
 
 
-def read_text(path):
-    """The whole file as UTF-8 text, or LogFormatError (missing, a directory, not UTF-8)."""
+#: Largest file a reader reads, bytes (1 GiB: a 10-million-row ``tracks.csv`` is ~0.5 GB);
+#: larger files, and anything that is not a regular file (``/dev/zero``, a FIFO), are refused
+#: rather than read into memory.
+MAX_FILE_BYTES = 1 << 30
+
+
+def read_text(path, max_bytes=None):
+    """The whole file as UTF-8 text (a leading BOM dropped), or LogFormatError.
+
+    Raises
+    ------
+    LogFormatError
+        Missing, a directory, not a regular file, larger than ``max_bytes`` (default
+        :data:`MAX_FILE_BYTES`), not UTF-8.
+    """
+    limit = MAX_FILE_BYTES if max_bytes is None else max_bytes
     try:
-        with open(path, newline="", encoding="utf-8") as f:
-            return f.read()
+        f = open(path, "rb")
     except FileNotFoundError:
         raise LogFormatError(f"{path}: missing file") from None
     except IsADirectoryError:
         raise LogFormatError(f"{path}: is a directory, expected a file") from None
+    with f:
+        st = os.fstat(f.fileno())
+        if stat.S_ISDIR(st.st_mode):
+            raise LogFormatError(f"{path}: is a directory, expected a file")
+        if not stat.S_ISREG(st.st_mode):
+            raise LogFormatError(f"{path}: not a regular file (a device, pipe or socket); "
+                                 "give a plain file")
+        if st.st_size > limit:
+            raise LogFormatError(f"{path}: file of {st.st_size} bytes exceeds the limit of "
+                                 f"{limit} bytes; split it")
+        # Read at most one byte past the limit: a file growing while read stays bounded.
+        data = f.read(limit + 1)
+    if len(data) > limit:
+        raise LogFormatError(f"{path}: file exceeds the limit of {limit} bytes; split it")
+    try:
+        # utf-8-sig: spreadsheet programs start CSV files with a byte-order mark.
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise LogFormatError(f"{path}: not UTF-8 text ({exc.reason})") from None
+        raise LogFormatError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); "
+                             "save it as UTF-8") from None
+    # As open(newline=""): keep line ends as written (the csv module handles them).
+    return text
 
 
 def _parse_header(path, text):
@@ -116,8 +151,17 @@ def _fast_numeric(text, n_columns):
     return [np.ascontiguousarray(data[:, j]) for j in range(n_columns)]
 
 
-def read_csv(path, fast=True):
+def read_csv(path, fast=True, exact=()):
     """Header, raw columns and line numbers of a CSV file.
+
+    Parameters
+    ----------
+    path : str
+    fast : bool
+        Try numpy's parser for an all-numeric file first.
+    exact : sequence of str
+        Integer columns that must be read exactly: if the fast path gives any of them a value
+        a float cannot hold exactly (>= 2^53), the file is re-read as text.
 
     Returns
     -------
@@ -130,6 +174,10 @@ def read_csv(path, fast=True):
     text = read_text(path)
     header = _parse_header(path, text)
     fast = _fast_numeric(text, len(header)) if fast else None
+    if fast is not None and any(
+            len(col) and not np.all(np.abs(col) < FLOAT_EXACT_INT)
+            for name, col in zip(header, fast) if name in exact):
+        fast = None  # a float round trip would change the integer (or it is NaN/inf)
     if fast is not None:
         n = len(fast[0])
         return header, dict(zip(header, fast)), np.arange(n) + 2
@@ -177,6 +225,75 @@ def to_float(where, name, col, empty_is_nan=False):
     raise AssertionError("unreachable")  # pragma: no cover
 
 
+#: Integers of at most this magnitude are exact in a float64.
+FLOAT_EXACT_INT = 2 ** 53
+_INT_TEXT = re.compile(r"^[+-]?[0-9]+$")
+
+
+def _exact_int(where, i, name, s):
+    """Exact int of a numeric string (``"12"``, or an integral float below 2^53)."""
+    if _INT_TEXT.match(s):
+        return int(s)
+    try:
+        x = float(s)
+    except ValueError:
+        raise LogFormatError(f"{where(i)}: non-numeric value {s!r} in column {name}") from None
+    if not math.isfinite(x):
+        raise LogFormatError(f"{where(i)}: non-finite value {x!r} in column {name}")
+    if x != int(x):
+        raise LogFormatError(f"{where(i)}: non-integer {name} {x!r}")
+    if abs(x) >= FLOAT_EXACT_INT:
+        raise LogFormatError(f"{where(i)}: {name} {s} is not exact as a float; write it as "
+                             "an integer (digits only)")
+    return int(x)
+
+
+def to_int(where, name, col, hi):
+    """Exact int64 array of an integer column with values in ``[0, hi]``.
+
+    Text is parsed as integers (no float round trip); float columns (numpy's fast path) are
+    accepted when every value is integral and below 2^53, where floats are exact.
+
+    Raises
+    ------
+    LogFormatError
+        At the first value that is not an integer or lies outside ``[0, hi]``.
+    """
+    if col.dtype != object:
+        x = np.asarray(col, dtype=float)
+        ok = np.isfinite(x) & (np.abs(x) < FLOAT_EXACT_INT)
+        ok[ok] = x[ok] == np.round(x[ok])
+        if ok.all() and (not len(x) or (x.min() >= 0 and x.max() <= hi)):
+            return x.astype(np.int64)
+        values = [repr(float(v)) for v in x.tolist()]
+    else:
+        values = [str(v) for v in col.tolist()]
+    out = np.empty(len(values), dtype=np.int64)
+    for i, s in enumerate(values):
+        v = _exact_int(where, i, name, s)
+        if v < 0:
+            raise LogFormatError(f"{where(i)}: negative {name} {v}")
+        if v > hi:
+            raise LogFormatError(f"{where(i)}: {name} {v} outside [0, {hi}]; {name} must be a "
+                                 "non-negative integer of at most that size")
+        out[i] = v
+    return out
+
+
+def check_range(where, name, x, limit, unit):
+    """Reject finite values with ``|x| > limit`` (absurd values that overflow later arithmetic).
+
+    Non-finite values are left to :func:`check_finite`, which knows where they are allowed.
+    """
+    x = np.asarray(x, dtype=float)
+    with np.errstate(invalid="ignore"):
+        bad = np.isfinite(x) & (np.abs(x) > limit)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise LogFormatError(f"{where(i)}: {name} {float(x[i])!r} outside the plausible range "
+                             f"[-{limit:g}, {limit:g}] {unit}; check the column and its units")
+
+
 def try_float(col):
     """Float array of an extra column if every value is numeric, else the strings unchanged."""
     if col.dtype != object:
@@ -201,10 +318,13 @@ def check_finite(where, name, x, allow=None):
         raise LogFormatError(f"{where(i)}: non-finite value {float(x[i])!r} in column {name}")
 
 
-def check_int(where, name, x):
-    """Non-negative integer column (as floats or ints) -> int64 array."""
+def check_int(where, name, x, hi=2 ** 63 - 1):
+    """Integer column in ``[0, hi]`` (as floats or ints) -> int64 array."""
     x = np.asarray(x)
     if x.dtype.kind in "iu":
+        if x.dtype.kind == "u" and len(x) and int(x.max()) > 2 ** 63 - 1:
+            i = int(np.argmax(x > 2 ** 63 - 1))
+            raise LogFormatError(f"{where(i)}: {name} {int(x[i])} outside [0, {hi}]")
         xi = x.astype(np.int64)
     else:
         x = np.asarray(x, dtype=float)
@@ -213,11 +333,20 @@ def check_int(where, name, x):
         if bad.any():
             i = int(np.argmax(bad))
             raise LogFormatError(f"{where(i)}: non-integer {name} {float(x[i])!r}")
+        bad = np.abs(x) >= FLOAT_EXACT_INT
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise LogFormatError(f"{where(i)}: {name} {float(x[i])!r} is too large to be exact "
+                                 "as a float; give integers as int64")
         xi = x.astype(np.int64)
     bad = xi < 0
     if bad.any():
         i = int(np.argmax(bad))
         raise LogFormatError(f"{where(i)}: negative {name} {int(xi[i])}")
+    bad = xi > hi
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise LogFormatError(f"{where(i)}: {name} {int(xi[i])} outside [0, {hi}]")
     return xi
 
 

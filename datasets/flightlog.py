@@ -38,8 +38,9 @@ from vgraph.datasets.camera import CameraModel
 # this module's (callers import them from here).
 from vgraph.datasets.camera_yaml import camera_to_dict, read_camera, write_camera  # noqa: F401
 from vgraph.datasets.csv_tables import (LogFormatError, RowLocator, check_finite, check_increasing,
-                                        check_int, extra_names, read_csv, require_columns,
-                                        to_float, try_float, write_csv, writer_locator)
+                                        check_int, check_range, extra_names, read_csv,
+                                        require_columns, to_float, to_int, try_float, write_csv,
+                                        writer_locator)
 from vgraph.datasets.status import Status
 
 CAMERA_FILE = "camera.yaml"
@@ -75,6 +76,67 @@ ESTIMATE_FILE_COLUMNS = (("t_s",) + ESTIMATE_VALUE_COLUMNS + ESTIMATE_SIGMA_COLU
 #: log directory.
 FRAME_COLUMNS = ("frame", "t_s", "file")
 
+# Plausible ranges. Readers (and writers, which use the same rules) reject values outside them
+# naming file, line and column: an absurd value (1e308, a time in ns) would otherwise overflow
+# or mislead later arithmetic far from the file. The bounds are generous on purpose.
+#: Largest frame number (30 years at 1 kHz).
+MAX_FRAME = 10 ** 12
+#: Largest track_id: ids are int64.
+MAX_TRACK_ID = 2 ** 63 - 1
+#: Largest |t_s|, s (about 30 years).
+MAX_ABS_TIME_S = 1e9
+#: Largest |x_px|, |y_px|, pixels.
+MAX_ABS_PIXEL = 1e7
+#: Largest |body rate| (truth, estimates), rad/s (about 1600 revolutions per second).
+MAX_ABS_RATE_RAD_S = 1e4
+#: Largest |alpha|, |beta| (truth, estimates), rad.
+MAX_ABS_ANGLE_RAD = 1e3
+#: Largest finite sigma in ``estimates.csv``; +inf (no information) is allowed. Huge because an
+#: ill-conditioned frame may honestly give a huge sigma; its square must stay finite.
+MAX_SIGMA = 1e100
+#: Plausible time per frame step in ``tracks.csv``, s: (t_s difference) / (frame difference)
+#: between consecutive frames must lie in [MIN_FRAME_INTERVAL_S, MAX_FRAME_INTERVAL_S]
+#: (10 kHz to 0.1 Hz); outside it t_s is most likely in the wrong unit.
+MIN_FRAME_INTERVAL_S = 1e-4
+MAX_FRAME_INTERVAL_S = 10.0
+
+_RANGE = {"t_s": (MAX_ABS_TIME_S, "s"), "x_px": (MAX_ABS_PIXEL, "px"),
+          "y_px": (MAX_ABS_PIXEL, "px"), "p_rad_s": (MAX_ABS_RATE_RAD_S, "rad/s"),
+          "q_rad_s": (MAX_ABS_RATE_RAD_S, "rad/s"), "r_rad_s": (MAX_ABS_RATE_RAD_S, "rad/s"),
+          "alpha_rad": (MAX_ABS_ANGLE_RAD, "rad"), "beta_rad": (MAX_ABS_ANGLE_RAD, "rad")}
+
+
+def _check_range(where, name, x, allow=None):
+    """:func:`check_range` of a known column with its bound; rows where ``allow`` are skipped."""
+    limit, unit = _RANGE[name]
+    check_range(where, name, x if allow is None else np.where(allow, np.nan, x), limit, unit)
+
+
+def check_frame_intervals(where, frame, t):
+    """Reject time per frame step outside the plausible range (frames sorted, times checked).
+
+    Parameters
+    ----------
+    where : callable
+        Row index -> location text.
+    frame, t : array, shape (N,)
+        Frame numbers (sorted) and times of the rows.
+    """
+    step = np.flatnonzero(np.diff(frame) > 0)
+    if not len(step):
+        return
+    dt = (t[step + 1] - t[step]) / (frame[step + 1] - frame[step])
+    bad = (dt < MIN_FRAME_INTERVAL_S) | (dt > MAX_FRAME_INTERVAL_S)
+    if bad.any():
+        k = int(np.argmax(bad))
+        i = int(step[k]) + 1
+        raise ValueError(f"{where(i)}: frame {frame[i]} at t_s {float(t[i])!r} is "
+                         f"{float(dt[k]):.3g} s per frame after frame {frame[i - 1]} at t_s "
+                         f"{float(t[i - 1])!r}; frame intervals must lie in "
+                         f"[{MIN_FRAME_INTERVAL_S:g}, {MAX_FRAME_INTERVAL_S:g}] s: give t_s "
+                         "in seconds")
+
+
 _STATUS_WORD = re.compile(r"^[A-Za-z0-9_\-]+$")
 
 
@@ -105,13 +167,14 @@ class FlightLog:
 
 def _validate_tracks(where, cols):
     """Checked tracks table from float/int column arrays."""
-    frame = check_int(where, "frame", cols["frame"])
-    track_id = check_int(where, "track_id", cols["track_id"])
+    frame = check_int(where, "frame", cols["frame"], hi=MAX_FRAME)
+    track_id = check_int(where, "track_id", cols["track_id"], hi=MAX_TRACK_ID)
     t = np.asarray(cols["t_s"], dtype=float)
     x = np.asarray(cols["x_px"], dtype=float)
     y = np.asarray(cols["y_px"], dtype=float)
     for name, v in (("t_s", t), ("x_px", x), ("y_px", y)):
         check_finite(where, name, v)
+        _check_range(where, name, v)
     if len(frame):
         df = np.diff(frame)
         bad = df < 0
@@ -132,6 +195,10 @@ def _validate_tracks(where, cols):
             raise LogFormatError(f"{where(i)}: {what}: frame {frame[i]} at t_s "
                                  f"{float(t[i])!r}, frame {frame[i - 1]} at t_s "
                                  f"{float(t[i - 1])!r}")
+        try:
+            check_frame_intervals(where, frame, t)
+        except ValueError as exc:
+            raise LogFormatError(str(exc)) from None
         # Frames are sorted, so a duplicate pair is adjacent once sorted by track within frame.
         order = np.lexsort((track_id, frame))
         same = (np.diff(frame[order]) == 0) & (np.diff(track_id[order]) == 0)
@@ -154,6 +221,7 @@ def _validate_truth(where, cols):
     for name in _truth_columns(cols):
         out[name] = np.asarray(cols[name], dtype=float)
         check_finite(where, name, out[name])
+        _check_range(where, name, out[name])
     check_increasing(where, "t_s", out["t_s"])
     return out
 
@@ -166,10 +234,13 @@ def _validate_estimates(where, cols):
     ok = status == Status.OK
     out = {"t_s": np.asarray(cols["t_s"], dtype=float)}
     check_finite(where, "t_s", out["t_s"])
+    _check_range(where, "t_s", out["t_s"])
     check_increasing(where, "t_s", out["t_s"])
     for name in ESTIMATE_VALUE_COLUMNS:
         out[name] = np.asarray(cols[name], dtype=float)
         check_finite(where, name, out[name], allow=~ok)
+        # Only ok rows carry estimates; the others may hold whatever a failed solve left.
+        _check_range(where, name, out[name], allow=~ok)
     for name in ESTIMATE_SIGMA_COLUMNS:
         if name in cols:
             s = np.asarray(cols[name], dtype=float)
@@ -179,9 +250,10 @@ def _validate_estimates(where, cols):
             if bad.any():
                 i = int(np.argmax(bad))
                 raise LogFormatError(f"{where(i)}: negative {name} {float(s[i])!r}")
+            check_range(where, name, s, MAX_SIGMA, "(+inf allowed)")
             out[name] = s
     if "n_features" in cols:
-        out["n_features"] = check_int(where, "n_features", cols["n_features"])
+        out["n_features"] = check_int(where, "n_features", cols["n_features"], hi=2 ** 31 - 1)
     out["status"] = status
     return out
 
@@ -206,10 +278,13 @@ def read_tracks(path):
         frame/track_id, frames not sorted, time going backwards, duplicate (frame, track_id).
     """
     path = os.fspath(path)
-    header, cols, lines = read_csv(path)
+    header, cols, lines = read_csv(path, exact=("frame", "track_id"))
     where = RowLocator(path, lines)
     require_columns(where, header, TRACK_COLUMNS)
-    num = {c: to_float(where, c, cols[c]) for c in TRACK_COLUMNS}
+    num = {c: to_float(where, c, cols[c]) for c in ("t_s", "x_px", "y_px")}
+    # Integers exactly: a float round trip merges ids above 2^53 and wraps ids above 2^63.
+    num["frame"] = to_int(where, "frame", cols["frame"], MAX_FRAME)
+    num["track_id"] = to_int(where, "track_id", cols["track_id"], MAX_TRACK_ID)
     out = _validate_tracks(where, num)
     for c in extra_names(cols, TRACK_COLUMNS):
         out[c] = try_float(cols[c])
@@ -275,7 +350,7 @@ def read_estimates(path):
         if c in cols:
             num[c] = to_float(where, c, cols[c], empty_is_nan=True)
     if "n_features" in cols:
-        num["n_features"] = to_float(where, "n_features", cols["n_features"])
+        num["n_features"] = to_int(where, "n_features", cols["n_features"], 2 ** 31 - 1)
     out = _validate_estimates(where, num)
     for c in extra_names(cols, ESTIMATE_FILE_COLUMNS):
         out[c] = try_float(cols[c])
@@ -307,9 +382,10 @@ def _frame_files(where, files):
 
 def _validate_frames(where, cols, check_order=True):
     """Checked frames table; ``check_order`` also demands strictly increasing frames and times."""
-    frame = check_int(where, "frame", cols["frame"])
+    frame = check_int(where, "frame", cols["frame"], hi=MAX_FRAME)
     t = np.asarray(cols["t_s"], dtype=float)
     check_finite(where, "t_s", t)
+    _check_range(where, "t_s", t)
     files = _frame_files(where, cols["file"])
     if check_order:
         for name, x in (("frame", frame), ("t_s", t)):
@@ -355,7 +431,7 @@ def read_frames(path):
                              f"got {','.join(header)}")
     if len(lines) == 0:
         raise LogFormatError(f"{path}: no frames")
-    num = {"frame": to_float(where, "frame", cols["frame"]),
+    num = {"frame": to_int(where, "frame", cols["frame"], MAX_FRAME),
            "t_s": to_float(where, "t_s", cols["t_s"]), "file": cols["file"]}
     return _validate_frames(where, num)
 
