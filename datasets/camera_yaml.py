@@ -8,6 +8,7 @@ are the camera's OpenCV x, y, z axes in body axes); optional ``trim_speed_m_s``.
 import math
 import numbers
 import os
+import re
 
 import numpy as np
 import yaml
@@ -21,6 +22,68 @@ CAMERA_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "distortion", "R_body_
                "trim_speed_m_s")
 #: Keys ``camera.yaml`` must have (the others default to no distortion and no trim speed).
 CAMERA_REQUIRED_KEYS = tuple(k for k in CAMERA_KEYS if k not in ("distortion", "trim_speed_m_s"))
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """SafeLoader that reads ``5e2`` as a float and refuses duplicate keys."""
+
+    def construct_mapping(self, node, deep=False):
+        # PyYAML silently keeps the last of two equal keys; a second value is a user's mistake.
+        if isinstance(node, yaml.MappingNode):
+            seen = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.get(key)
+                except TypeError:
+                    continue  # unhashable key: the base class reports it
+                if first is not None:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r} (first on line {first}); keep one",
+                        key_node.start_mark)
+                seen[key] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep=deep)
+
+
+# YAML 1.1 (PyYAML) reads a float only with a dot and a signed exponent, so ``5e2`` and
+# ``1.0e3`` would be strings; YAML 1.2 and every user read them as numbers.
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
+def load_yaml(path, text, error=LogFormatError, prefix_line=True):
+    """Parse YAML ``text`` of file ``path``: numbers like ``5e2`` are floats, duplicate keys
+    and syntax errors raise ``error`` with one line naming the file and the line.
+
+    Parameters
+    ----------
+    path : str or path
+        For messages.
+    text : str
+    error : type
+        Exception class raised (a ValueError subclass).
+    prefix_line : bool
+        ``'path, line N: YAML syntax error: ...'``; False: ``'path: not valid YAML: line N:
+        ...'`` (scenario messages, which name keys rather than lines, start with the path).
+    """
+    try:
+        return yaml.load(text, Loader=_StrictLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = mark.line + 1 if mark is not None else None
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        context = getattr(exc, "context", None)
+        what = "YAML error" if isinstance(exc, yaml.constructor.ConstructorError) else \
+            "YAML syntax error"
+        detail = f"{problem} ({context})" if context else problem
+        if prefix_line:
+            raise error(f"{location(path, line)}: {what}: {detail}") from None
+        at = f"line {line}: " if line is not None else ""
+        raise error(f"{path}: not valid YAML: {at}{detail}") from None
 
 
 def _yaml_key_lines(text):
@@ -45,19 +108,13 @@ def read_camera(path):
     Raises
     ------
     LogFormatError
-        Missing file, YAML syntax error or not a mapping, missing/unknown keys, non-numeric or
+        Missing file, YAML syntax error, duplicate key or not a mapping, missing/unknown keys, non-numeric or
         non-finite values, non-positive size or focal length, distortion not of length 5,
         ``R_body_camera`` not a 3x3 rotation, non-positive trim speed.
     """
     path = os.fspath(path)
     text = read_text(path)
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = mark.line + 1 if mark is not None else None
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise LogFormatError(f"{location(path, line)}: YAML syntax error: {problem}") from None
+    data = load_yaml(path, text)
     if not isinstance(data, dict):
         raise LogFormatError(f"{location(path, 1)}: expected a YAML mapping of camera parameters, "
                              f"got {type(data).__name__}")

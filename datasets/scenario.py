@@ -24,13 +24,33 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.camera_yaml import load_yaml
+from vgraph.datasets.csv_tables import LogFormatError, read_text
 from vgraph.factors import frames
 
 PITCH_MODES = ("q_deg_s", "theta_deg", "gamma_deg", "altitude_m")
 ROLL_MODES = ("phi_deg", "p_deg_s", "heading_deg")
+
+
+#: Largest scenario file, bytes.
+MAX_SCENARIO_BYTES = 1 << 20
+#: Longest flight (last ``until_s``), s.
+MAX_DURATION_S = 600.0
+#: Largest number of ground points / city lots a scenario may ask for, estimated over the
+#: square of side (initial airspeed x duration + twice the margin or corridor): a bound on
+#: memory, far above what a useful scenario needs.
+MAX_GROUND_POINTS = 5_000_000
+MAX_CITY_LOTS = 1_000_000
+#: Bounds of the environment's sizes: key -> (min, max); min is exclusive for lengths.
+SPEC_BOUNDS = {
+    "corridor_half_width_m": (0.0, 10_000.0), "ahead_m": (0.0, 20_000.0),
+    "lot_m": (5.0, 10_000.0), "footprint_m": (0.0, 10_000.0), "height_m": (0.0, 2_000.0),
+    "fill": (0.0, 1.0), "clearance_m": (0.0, 10_000.0), "face_grid_m": (1.0, 1_000.0),
+    "density_per_km2": (0.0, 100_000.0), "margin_m": (0.0, 50_000.0),
+    "count": (0, 1_000_000), "distance_m": (0.0, 1e6), "elevation_deg": (0.0, 90.0),
+}
 
 
 class ScenarioError(ValueError):
@@ -189,11 +209,12 @@ def load_scenario(name_or_path):
             raise ScenarioError(f"unknown scenario {text_path!r}; shipped scenarios: {names}")
         path = Path(str(shipped))
     try:
-        data = yaml.safe_load(path.read_text())
+        text = read_text(str(path), max_bytes=MAX_SCENARIO_BYTES)
+    except LogFormatError as exc:
+        raise ScenarioError(str(exc)) from None
     except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc}") from None
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML: {exc}") from None
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    data = load_yaml(path, text, error=ScenarioError, prefix_line=False)
     return scenario_from_dict(data, source=str(path))
 
 
@@ -223,9 +244,13 @@ class _Reader:
             self.fail(key, f"must be in {bracket}{lo}, {hi}], got {value!r}")
         return float(value)
 
-    def integer(self, value, key, lo=0):
+    def integer(self, value, key, lo=0, hi=2 ** 63 - 1):
+        if isinstance(value, float) and value.is_integer() and lo <= value <= hi:
+            value = int(value)  # 1e3 is read as a float
         if isinstance(value, bool) or not isinstance(value, int) or value < lo:
             self.fail(key, f"must be an integer >= {lo}, got {value!r}")
+        if value > hi:
+            self.fail(key, f"must be at most {hi}, got {value!r}")
         return int(value)
 
     def text(self, value, key):
@@ -233,11 +258,11 @@ class _Reader:
             self.fail(key, f"must be a non-empty string, got {value!r}")
         return value
 
-    def interval(self, value, key, lo=0.0):
+    def interval(self, value, key, lo=0.0, hi=np.inf):
         if not isinstance(value, (list, tuple)) or len(value) != 2:
             self.fail(key, f"must be a pair [min, max], got {value!r}")
-        a = self.number(value[0], f"{key}[0]", lo=lo)
-        b = self.number(value[1], f"{key}[1]", lo=lo)
+        a = self.number(value[0], f"{key}[0]", lo=lo, hi=hi)
+        b = self.number(value[1], f"{key}[1]", lo=lo, hi=hi)
         if b < a:
             self.fail(key, f"max must be >= min, got {value!r}")
         return (a, b)
@@ -255,7 +280,8 @@ def _read_segment(rd, seg, key, prev_until):
     rd.mapping(seg, key, allowed)
     if "until_s" not in seg:
         rd.fail(f"{key}.until_s", "missing")
-    until = rd.number(seg["until_s"], f"{key}.until_s", lo=prev_until, lo_open=True)
+    until = rd.number(seg["until_s"], f"{key}.until_s", lo=prev_until, lo_open=True,
+                      hi=MAX_DURATION_S)
     kw = {"until_s": until}
     for modes, mode_key, target_key in ((PITCH_MODES, "pitch_mode", "pitch_target"),
                                         (ROLL_MODES, "roll_mode", "roll_target")):
@@ -281,8 +307,8 @@ def _read_segment(rd, seg, key, prev_until):
 def _read_camera(rd, cam, airspeed):
     allowed = ("width_px", "height_px", "hfov_deg", "fps", "R_body_camera", "distortion")
     cam = rd.mapping(cam if cam is not None else {}, "camera", allowed)
-    width = rd.integer(cam.get("width_px", 640), "camera.width_px", lo=2)
-    height = rd.integer(cam.get("height_px", 480), "camera.height_px", lo=2)
+    width = rd.integer(cam.get("width_px", 640), "camera.width_px", lo=2, hi=10_000)
+    height = rd.integer(cam.get("height_px", 480), "camera.height_px", lo=2, hi=10_000)
     hfov = rd.number(cam.get("hfov_deg", 60.0), "camera.hfov_deg", lo=0.0, hi=179.0, lo_open=True)
     fps = rd.number(cam.get("fps", 30.0), "camera.fps", lo=0.0, hi=1000.0, lo_open=True)
     try:
@@ -309,14 +335,15 @@ def _read_spec(rd, value, key, cls, intervals=(), integers=()):
     value = rd.mapping(value if value is not None else {}, key, [f.name for f in fields(cls)])
     kw = {}
     for name, val in value.items():
+        lo, hi = SPEC_BOUNDS[name]
         if name in intervals:
-            kw[name] = rd.interval(val, f"{key}.{name}")
+            kw[name] = rd.interval(val, f"{key}.{name}", lo=lo, hi=hi)
         elif name in integers:
-            kw[name] = rd.integer(val, f"{key}.{name}")
+            kw[name] = rd.integer(val, f"{key}.{name}", lo=lo, hi=hi)
         elif name == "fill":
-            kw[name] = rd.number(val, f"{key}.{name}", lo=0.0, hi=1.0)
+            kw[name] = rd.number(val, f"{key}.{name}", lo=lo, hi=hi)
         else:
-            kw[name] = rd.number(val, f"{key}.{name}", lo=0.0, lo_open=True)
+            kw[name] = rd.number(val, f"{key}.{name}", lo=lo, hi=hi, lo_open=True)
     return cls(**kw)
 
 
@@ -365,6 +392,19 @@ def scenario_from_dict(data, source="<memory>"):
         clutter=_read_spec(rd, env.get("clutter"), "environment.clutter", ClutterSpec,
                            intervals=("distance_m", "elevation_deg"), integers=("count",)),
     )
+    # Sizes that multiply: the flight's extent times densities (memory, not physics, limits).
+    side_m = airspeed * segments[-1].until_s
+    g, c = environment.ground, environment.city
+    n_ground = g.density_per_km2 * (side_m + 2 * g.margin_m) ** 2 / 1e6
+    if n_ground > MAX_GROUND_POINTS:
+        rd.fail("environment.ground.density_per_km2",
+                f"about {n_ground:.3g} ground points over this flight, more than "
+                f"{MAX_GROUND_POINTS}; lower the density, the margin or the duration")
+    n_lots = ((side_m + 2 * c.corridor_half_width_m + c.ahead_m) / c.lot_m) ** 2
+    if n_lots > MAX_CITY_LOTS:
+        rd.fail("environment.city.lot_m",
+                f"about {n_lots:.3g} city lots over this flight, more than {MAX_CITY_LOTS}; "
+                "raise lot_m or lower the corridor, ahead_m or the duration")
     return Scenario(name=name, summary=summary, aircraft=aircraft, altitude_m=altitude,
                     airspeed_m_s=airspeed, heading_deg=heading, segments=tuple(segments),
                     camera=camera, fps=fps, environment=environment, source=source)
