@@ -37,9 +37,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 
 from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.camera_yaml import load_yaml
+from vgraph.datasets.csv_tables import read_text
 from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, TRUTH_FILE,
                                        LogFormatError, frame_file, write_camera, write_frames,
                                        write_truth)
@@ -81,16 +82,17 @@ def read_sensor_yaml(path):
     path = Path(path)
     if not path.is_file():
         raise _err(path, "no such file")
-    lines = path.read_text().splitlines()
-    # OpenCV writes '%YAML:1.0', which is no valid YAML directive; drop it and a '---' after it.
-    while lines and (lines[0].strip().startswith("%YAML") or not lines[0].strip()):
-        lines.pop(0)
-    if lines and lines[0].strip() == "---":
-        lines.pop(0)
-    try:
-        data = yaml.safe_load("\n".join(lines))
-    except yaml.YAMLError as exc:
-        raise _err(path, f"not valid YAML ({str(exc).splitlines()[0]})") from None
+    # read_text names the file when it is not UTF-8, too large or not a regular file.
+    lines = read_text(str(path)).splitlines()
+    # OpenCV writes '%YAML:1.0', which is no valid YAML directive; blank it and a '---' after
+    # it (blanking, not dropping, keeps YAML's line numbers those of the file).
+    k = 0
+    while k < len(lines) and (lines[k].strip().startswith("%YAML") or not lines[k].strip()):
+        lines[k] = ""
+        k += 1
+    if k < len(lines) and lines[k].strip() == "---":
+        lines[k] = ""
+    data = load_yaml(path, "\n".join(lines), prefix_line=False)
     if not isinstance(data, dict):
         raise _err(path, "expected a mapping of keys to values")
     return data
@@ -182,7 +184,7 @@ def _read_rows(path, n_columns):
     if not path.is_file():
         raise _err(path, "no such file")
     rows = []
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
+    for n, line in enumerate(read_text(str(path)).splitlines(), start=1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue

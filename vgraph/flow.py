@@ -3,7 +3,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vgraph.datasets.flightlog import TRACK_COLUMNS
+from vgraph.datasets.flightlog import TRACK_COLUMNS, check_frame_intervals
 from vgraph.factors import frames
 
 
@@ -99,7 +99,9 @@ def flows_from_tracks(tracks, camera, one_sided="fallback"):
     ------
     ValueError
         Missing columns, columns of unequal length, a (frame, track_id) pair given twice, or a
-        frame with two times, or frames whose times do not increase with frame number.
+        frame with two times, frames whose times do not increase with frame number, or a time
+        per frame step outside [:data:`~vgraph.datasets.flightlog.MIN_FRAME_INTERVAL_S`,
+        :data:`~vgraph.datasets.flightlog.MAX_FRAME_INTERVAL_S`].
     """
     if one_sided not in ("fallback", "always", "never"):
         raise ValueError(f"one_sided must be 'fallback', 'always' or 'never', got {one_sided!r}")
@@ -121,6 +123,8 @@ def flows_from_tracks(tracks, camera, one_sided="fallback"):
         raise ValueError("tracks give one frame two different times")
     if np.any(np.diff(t_frame) <= 0):
         raise ValueError("tracks' frame times do not increase with frame number")
+    # A t_s in the wrong unit makes every flow wrong by that factor, yet looks like a fine log.
+    check_frame_intervals(lambda k: "tracks", frames_u, t_frame)
 
     xn, yn = camera.normalise(px)
     mu, nu = frames.paper_from_normalised_cv(xn, yn)
