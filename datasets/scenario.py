@@ -245,7 +245,7 @@ class _Reader:
         return float(value)
 
     def integer(self, value, key, lo=0, hi=2 ** 63 - 1):
-        if isinstance(value, float) and value.is_integer() and lo <= value <= hi:
+        if isinstance(value, float) and value.is_integer():
             value = int(value)  # 1e3 is read as a float
         if isinstance(value, bool) or not isinstance(value, int) or value < lo:
             self.fail(key, f"must be an integer >= {lo}, got {value!r}")
