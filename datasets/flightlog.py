@@ -275,7 +275,10 @@ def read_tracks(path):
     ------
     LogFormatError
         Missing file or columns, non-numeric or non-finite values, negative or non-integer
-        frame/track_id, frames not sorted, time going backwards, duplicate (frame, track_id).
+        frame/track_id, frame above :data:`MAX_FRAME`, values outside the plausible ranges
+        (``MAX_ABS_*``), frames not sorted, time going backwards, a time per frame step outside
+        [:data:`MIN_FRAME_INTERVAL_S`, :data:`MAX_FRAME_INTERVAL_S`], duplicate
+        (frame, track_id).
     """
     path = os.fspath(path)
     header, cols, lines = read_csv(path, exact=("frame", "track_id"))
