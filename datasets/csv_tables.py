@@ -10,6 +10,7 @@ import csv
 import io
 import os
 import re
+import tempfile
 import warnings
 
 import numpy as np
@@ -260,6 +261,10 @@ def _format_column(x):
 def replace_file(path, text, newline=None, check=None):
     """Write ``text`` to ``path`` through a temporary file, so readers never see half a file.
 
+    The temporary file is created exclusively (:func:`tempfile.mkstemp`) in ``path``'s
+    directory, so a file or symlink planted at a guessable name is never written through; it is
+    flushed to disk, then renamed onto ``path``, and removed if anything fails.
+
     Parameters
     ----------
     path : str
@@ -271,17 +276,82 @@ def replace_file(path, text, newline=None, check=None):
         ``check(temporary_path)`` validates what was written before it replaces ``path``; a
         :class:`LogFormatError` it raises is re-raised naming ``path``, and ``path`` is left as
         it was.
+
+    Raises
+    ------
+    OSError
+        The directory is missing or not writable, or ``path`` is a directory; the message
+        names ``path``, never the temporary file.
     """
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w", newline=newline, encoding="utf-8") as f:
-        f.write(text)
-    if check is not None:
+    path = os.fspath(path)
+    directory = os.path.dirname(path) or "."
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp",
+                                   dir=directory)
+    except OSError as exc:
+        raise _output_error(path, exc) from None
+    try:
+        with os.fdopen(fd, "w", newline=newline, encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            # mkstemp makes the file 0600; give it the mode a plain open() would have.
+            os.fchmod(f.fileno(), _new_file_mode())
+            os.fsync(f.fileno())
+        if check is not None:
+            try:
+                check(tmp)
+            except LogFormatError as exc:
+                raise LogFormatError(str(exc).replace(tmp, path)) from None
         try:
-            check(tmp)
-        except LogFormatError as exc:
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise _output_error(path, exc) from None
+    except BaseException:
+        # Also on KeyboardInterrupt: never leave a stray temporary file behind.
+        try:
             os.remove(tmp)
-            raise LogFormatError(str(exc).replace(tmp, path)) from None
-    os.replace(tmp, path)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _new_file_mode():
+    """Permissions of a newly created file under the current umask."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def _output_error(path, exc):
+    """An OSError naming the user's ``path`` and what to do, from one about its temp file."""
+    reason = exc.strerror or str(exc)
+    if isinstance(exc, IsADirectoryError) or os.path.isdir(path):
+        return IsADirectoryError(f"{path}: is a directory; give a file name to write")
+    if not os.path.isdir(os.path.dirname(path) or "."):
+        return FileNotFoundError(f"{path}: directory {os.path.dirname(path)} does not exist; "
+                                 "create it first")
+    return type(exc)(f"{path}: cannot write ({reason}); choose a writable location")
+
+
+def check_output_file(path):
+    """Fail now, naming ``path``, if a file could not be written there later.
+
+    Checks that ``path`` is not a directory and that its directory exists and is writable,
+    so a long computation is not wasted on an output that cannot be saved.
+
+    Raises
+    ------
+    OSError
+    """
+    path = os.fspath(path)
+    directory = os.path.dirname(path) or "."
+    if os.path.isdir(path):
+        raise IsADirectoryError(f"{path}: is a directory; give a file name to write")
+    if not os.path.isdir(directory):
+        raise FileNotFoundError(f"{path}: directory {directory} does not exist; create it first")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise PermissionError(f"{path}: directory {directory} is not writable; choose a "
+                              "writable location")
 
 
 def write_csv(path, names, table):
