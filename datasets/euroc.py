@@ -41,8 +41,8 @@ import yaml
 
 from vgraph.datasets.camera import CameraModel
 from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, TRUTH_FILE,
-                                       LogFormatError, frame_file, write_camera, write_frames,
-                                       write_truth)
+                                       LogFormatError, check_log_directory, clear_log_directory,
+                                       frame_file, write_camera, write_frames, write_truth)
 from vgraph.factors import frames as axes
 
 
@@ -223,6 +223,13 @@ def read_euroc_images(cam_dir):
     rows = _read_rows(csv, 2)
     ts = _timestamps(csv, rows)
     paths = [cam_dir / "data" / p[1] for _, p in rows]
+    # data.csv is the recording's, not ours: a name like /etc/passwd or ../../x must not make
+    # the import copy (or link) a file from outside the image folder into the log.
+    data_dir = (cam_dir / "data").resolve()
+    for (n, p), path in zip(rows, paths):
+        if not path.resolve().is_relative_to(data_dir):
+            raise _err(csv, f"line {n}: image {p[1]!r} is outside {cam_dir / 'data'}; "
+                            "data.csv must name files inside that folder")
     missing = [(n, p) for (n, _), p in zip(rows, paths) if not p.is_file()]
     if missing:
         n, p = missing[0]
@@ -285,7 +292,7 @@ def _find_mav0(path):
 
 
 def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_window_s=0.0,
-                 progress=False):
+                 progress=False, force=False):
     """Turn a EuRoC / ASL recording into a log directory (without tracks).
 
     Parameters
@@ -304,6 +311,10 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
         frames), s.
     progress : bool
         Progress bar on stderr.
+    force : bool
+        Replace an existing log in ``out_dir`` (its files and ``frames/`` are removed once the
+        recording has been read). Without it a non-empty ``out_dir`` is refused before any
+        work; a directory holding files that are not a log's is always refused.
 
     Returns
     -------
@@ -313,10 +324,13 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
     ------
     LogFormatError
         Missing or malformed files, images of another size than ``resolution``, no frame inside
-        the gyro's time span.
+        the gyro's time span, image names in ``data.csv`` outside its ``data/`` folder.
+    OSError
+        ``out_dir`` not empty (without ``force``) or not writable.
     """
     if not np.isfinite(gyro_window_s) or gyro_window_s < 0:
         raise ValueError(f"gyro_window_s must be a finite number >= 0, got {gyro_window_s!r}")
+    check_log_directory(out_dir, force=force)       # before reading the recording
     mav0 = _find_mav0(path)
     cam_dir, imu_dir = mav0 / camera, mav0 / imu
     cam = read_euroc_camera(cam_dir / "sensor.yaml")
@@ -348,7 +362,9 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
                    f"{img_paths[0].name} is {first.shape[1]} x {first.shape[0]}")
 
     out_dir = Path(out_dir)
-    (out_dir / FRAMES_DIR).mkdir(parents=True, exist_ok=True)
+    # An old log's tracks.csv and frames would otherwise pass for this recording's.
+    clear_log_directory(out_dir)
+    (out_dir / FRAMES_DIR).mkdir()
     files = []
     it = enumerate(img_paths)
     if progress:
@@ -357,8 +373,6 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
     for k, src in it:
         rel = frame_file(k, src.suffix.lower())
         dst = out_dir / rel
-        if dst.is_symlink() or dst.exists():
-            dst.unlink()
         if link:
             os.symlink(src.resolve(), dst)
         else:

@@ -426,3 +426,152 @@ def write_log(directory, camera, tracks=None, truth=None):
     write_tracks(os.path.join(directory, TRACKS_FILE), tracks)
     if truth is not None:
         write_truth(os.path.join(directory, TRUTH_FILE), truth)
+
+
+# --------------------------------------------------------------------------------------------
+# Guarding outputs: nothing written onto a log's inputs, nothing stale left behind
+
+#: Files the tracker writes next to ``tracks.csv`` (the simulator's exact tracks moved aside, and
+#: the record of the tracker's own output).
+EXACT_TRACKS_FILE = "tracks_exact.csv"
+TRACKER_RECORD_FILE = "tracks_tracker.txt"
+#: Every file a log directory may hold besides ``frames/``.
+LOG_FILES = (CAMERA_FILE, TRACKS_FILE, TRUTH_FILE, FRAMES_FILE, ESTIMATES_FILE,
+             EXACT_TRACKS_FILE, TRACKER_RECORD_FILE)
+_FRAME_IMAGE = re.compile(r"^\d{6}\.[A-Za-z0-9]+$")
+
+
+def _is_estimates_file(path):
+    """True if ``path``'s header line is one :func:`write_estimates` writes."""
+    try:
+        with open(path, encoding="utf-8", newline="") as f:
+            first = f.readline(64 * 1024)
+    except (OSError, UnicodeDecodeError):
+        return False
+    header = [h.strip() for h in first.rstrip("\r\n").split(",")]
+    required = ("t_s",) + ESTIMATE_VALUE_COLUMNS + ("status",)
+    return bool(header) and header[0] == "t_s" and all(c in header for c in required)
+
+
+def check_estimates_output(path, log_dir, force=False):
+    """Refuse, before any work, an estimates output that would destroy something.
+
+    Parameters
+    ----------
+    path : path
+        Where the estimates are to be written.
+    log_dir : path
+        The log they are estimated from.
+    force : bool
+        Overwrite an existing file even if it is not an estimates file.
+
+    Raises
+    ------
+    LogFormatError
+        ``log_dir`` is not a directory.
+    ValueError
+        ``path`` is one of the log's inputs (compared after resolving ``.``, ``..`` and links)
+        or lies under its ``frames/``.
+    FileExistsError
+        ``path`` holds a file that is not an estimates file, and not ``force``.
+    OSError
+        ``path`` could not be written (see :func:`~vgraph.datasets.csv_tables.check_output_file`).
+    """
+    from vgraph.datasets.csv_tables import check_output_file
+
+    path = os.fspath(path)
+    if not os.path.isdir(log_dir):
+        raise LogFormatError(f"{os.fspath(log_dir)}: missing log directory")
+    target = os.path.realpath(path)
+    log_real = os.path.realpath(os.fspath(log_dir))
+    inputs = [os.path.join(log_real, n) for n in LOG_FILES if n != ESTIMATES_FILE]
+    frames_dir = os.path.join(log_real, FRAMES_DIR)
+    if target in inputs or target == frames_dir or target.startswith(frames_dir + os.sep):
+        which = os.path.relpath(target, log_real)
+        raise ValueError(f"{path}: is one of the log's own files ({which}); write the estimates "
+                         f"elsewhere, e.g. {os.path.join(os.fspath(log_dir), ESTIMATES_FILE)}")
+    check_output_file(path)
+    if os.path.lexists(path) and not force and not _is_estimates_file(path):
+        raise FileExistsError(f"{path}: exists and is not an estimates file; use --force to "
+                              "overwrite it, or choose another name")
+
+
+def _log_contents(directory):
+    """Names in ``directory`` that belong to a log, or ValueError naming those that do not."""
+    names = sorted(os.listdir(directory))
+    foreign = [n for n in names if n not in LOG_FILES and n != FRAMES_DIR]
+    frames_dir = os.path.join(directory, FRAMES_DIR)
+    if FRAMES_DIR in names:
+        if os.path.islink(frames_dir) or not os.path.isdir(frames_dir):
+            foreign.append(FRAMES_DIR)
+        else:
+            foreign += [f"{FRAMES_DIR}/{n}" for n in sorted(os.listdir(frames_dir))
+                        if not _FRAME_IMAGE.match(n)
+                        or (os.path.isdir(os.path.join(frames_dir, n))
+                            and not os.path.islink(os.path.join(frames_dir, n)))]
+    for n in names:
+        if n in LOG_FILES and os.path.isdir(os.path.join(directory, n)) \
+                and not os.path.islink(os.path.join(directory, n)):
+            foreign.append(n)
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
+        raise ValueError(f"{directory}: holds files that are not a log's ({shown}); "
+                         "choose an empty or new directory")
+    return names
+
+
+def check_log_directory(directory, force=False):
+    """Refuse, before any work, a log directory that cannot or should not be written.
+
+    Parameters
+    ----------
+    directory : path
+        Log directory about to be written: new, empty, or (with ``force``) an old log.
+    force : bool
+        Accept an existing log, to be cleared by :func:`clear_log_directory`.
+
+    Raises
+    ------
+    ValueError
+        ``directory`` holds files that are not a log's (even with ``force``).
+    FileExistsError
+        ``directory`` is a non-empty log and not ``force``; or it is a file.
+    OSError
+        It, or the nearest existing folder above it, is not writable.
+    """
+    directory = os.fspath(directory)
+    if os.path.lexists(directory) and not os.path.isdir(directory):
+        raise FileExistsError(f"{directory}: exists and is not a directory; choose a new "
+                              "directory for the log")
+    existing = directory
+    while not os.path.isdir(existing):
+        parent = os.path.dirname(os.path.abspath(existing))
+        if parent == os.path.abspath(existing):
+            break
+        existing = parent
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise PermissionError(f"{directory}: {existing} is not writable; choose a writable "
+                              "location")
+    if os.path.isdir(directory):
+        names = _log_contents(directory)
+        if names and not force:
+            raise FileExistsError(f"{directory}: is not empty (holds {', '.join(names)}); use "
+                                  "--force to replace that log, or choose a new directory")
+
+
+def clear_log_directory(directory):
+    """Remove an old log's files and ``frames/`` so nothing stale outlives a rewrite.
+
+    Only a log's known files and frame images are removed (see :func:`check_log_directory`,
+    which this repeats); the directory is created if it does not exist.
+    """
+    directory = os.fspath(directory)
+    os.makedirs(directory, exist_ok=True)
+    for name in _log_contents(directory):
+        path = os.path.join(directory, name)
+        if name == FRAMES_DIR:
+            for image in os.listdir(path):
+                os.remove(os.path.join(path, image))
+            os.rmdir(path)
+        else:
+            os.remove(path)

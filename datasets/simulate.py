@@ -7,7 +7,7 @@ from vgraph.datasets.scenario import Scenario, load_scenario
 
 
 def simulate(scenario, noise_px=0.0, noise="uniform", seed=0, out_dir=None, progress=False,
-             render=False):
+             render=False, force=False):
     """Simulate a scenario's flight and the feature tracks its camera records.
 
     Parameters
@@ -26,6 +26,10 @@ def simulate(scenario, noise_px=0.0, noise="uniform", seed=0, out_dir=None, prog
         Progress bars on stderr.
     render : bool
         Also render the camera images into ``out_dir/frames`` (needs ``out_dir``).
+    force : bool
+        Replace an existing log in ``out_dir``: its files and ``frames/`` are removed once the
+        flight is simulated. Without it a non-empty ``out_dir`` is refused before any work; a
+        directory holding files that are not a log's is always refused.
 
     Returns
     -------
@@ -36,19 +40,26 @@ def simulate(scenario, noise_px=0.0, noise="uniform", seed=0, out_dir=None, prog
     Raises
     ------
     ValueError
-        Bad noise settings, or ``render`` without ``out_dir``; ScenarioError for a bad scenario.
+        Bad noise settings, or ``render`` without ``out_dir``; ScenarioError for a bad scenario;
+        an ``out_dir`` holding files that are not a log's.
+    OSError
+        ``out_dir`` not empty (without ``force``) or not writable.
     """
-    from vgraph.datasets.flightlog import write_log
+    from vgraph.datasets.flightlog import check_log_directory, clear_log_directory, write_log
 
     check_pixel_noise(noise_px, noise, python_number=True)    # before flying
     if render and out_dir is None:
         raise ValueError("render=True needs out_dir to write the frames into")
+    if out_dir is not None:
+        check_log_directory(out_dir, force=force)       # before flying
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     truth, city, obs = simulate_scene(scenario, progress=progress)
     log = log_from_scene(scenario, truth, obs, noise_px, noise, seed)
     if out_dir is not None:
         log.path = str(out_dir)
+        # The old log's tracks, estimates and frames/ would otherwise pass for this flight's.
+        clear_log_directory(out_dir)
         write_log(out_dir, scenario.camera, log.tracks, truth)
         if render:
             from vgraph.datasets.render import render_frames

@@ -197,3 +197,16 @@ def test_track_log_reports_a_missing_frame(tmp_path):
     (tmp_path / "frames" / "000001.png").unlink()
     with pytest.raises(ValueError, match="000001.png.*missing"):
         track_log(tmp_path)
+
+
+def test_track_log_leaves_tracks_alone_when_tracking_fails(tmp_path):
+    _log(tmp_path, np.random.default_rng(8))
+    write_tracks(tmp_path / "tracks.csv", _exact(3, 5.0))
+    exact_text = (tmp_path / "tracks.csv").read_text()
+    (tmp_path / "frames" / "000002.png").write_bytes(b"not a png")
+    with pytest.raises(ValueError, match="000002.png"):
+        track_log(tmp_path, max_features=50)
+    assert (tmp_path / "tracks.csv").read_text() == exact_text
+    assert not (tmp_path / EXACT_TRACKS_FILE).exists()
+    assert not (tmp_path / "tracks_tracker.txt").exists()
+    assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name]

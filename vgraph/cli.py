@@ -55,6 +55,8 @@ def build_parser():
     p.add_argument("--pixel-noise", type=_positive_float, default=None, metavar="PX",
                    help="assumed pixel noise std of the tracks, px (factor graph)")
     p.add_argument("--out", metavar="FILE", help="output CSV (default LOG/estimates.csv)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite --out even if it is not an estimates file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("evaluate", help="errors of estimates against truth.csv")
@@ -71,6 +73,8 @@ def build_parser():
     p.add_argument("--render", action="store_true",
                    help="also render the flight to frames/ (for vgraph track)")
     p.add_argument("--out", required=True, metavar="LOG", help="log directory to write")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing log in --out (its frames/, tracks, estimates)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sub.add_parser("scenarios", help="list the shipped scenarios")
@@ -88,12 +92,14 @@ def build_parser():
     p = sub.add_parser("import-euroc", help="turn a EuRoC/ASL recording into a log")
     p.add_argument("path", metavar="PATH", help="recording folder (holding mav0/)")
     p.add_argument("--out", required=True, metavar="LOG")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing log in --out (its frames/, tracks, estimates)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
 def _cmd_estimate(args):
-    from vgraph.datasets.flightlog import read_log, write_estimates
+    from vgraph.datasets.flightlog import check_estimates_output, read_log, write_estimates
     from vgraph.pipeline import estimate_log
     from vgraph.results import estimates_to_columns
     from pathlib import Path
@@ -101,11 +107,12 @@ def _cmd_estimate(args):
     if args.method != "j3" and args.mode != "frame":
         raise UserError(f"--method {args.method} is a per-frame solve: use it with --mode frame "
                         "(the factor graph is built on J3)")
+    out = Path(args.out) if args.out else Path(args.log) / "estimates.csv"
+    check_estimates_output(out, args.log, force=args.force)     # before the work
     log = read_log(args.log)
     estimates = estimate_log(log, method=args.method, mode=args.mode, lag_s=args.lag,
                              max_features=args.max_features, pixel_noise_px=args.pixel_noise,
                              progress=not args.quiet)
-    out = Path(args.out) if args.out else Path(args.log) / "estimates.csv"
     write_estimates(out, estimates_to_columns(estimates))
     counts = Counter(e.status for e in estimates)
     detail = ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
@@ -130,7 +137,8 @@ def _cmd_simulate(args):
     from vgraph.datasets.simulate import simulate
 
     log = simulate(args.scenario, noise_px=args.noise_px, noise=args.noise, seed=args.seed,
-                   out_dir=args.out, render=args.render, progress=not args.quiet)
+                   out_dir=args.out, render=args.render, progress=not args.quiet,
+                   force=args.force)
     print(f"wrote {args.out}")
     return log
 
@@ -163,7 +171,7 @@ def _cmd_track(args):
 def _cmd_import_euroc(args):
     from vgraph.datasets.euroc import import_euroc
 
-    import_euroc(args.path, args.out, progress=not args.quiet)
+    import_euroc(args.path, args.out, progress=not args.quiet, force=args.force)
     print(f"wrote {args.out}")
 
 

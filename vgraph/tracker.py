@@ -25,12 +25,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vgraph.datasets.flightlog import TRACK_COLUMNS
+from vgraph.datasets.flightlog import EXACT_TRACKS_FILE, TRACK_COLUMNS, TRACKER_RECORD_FILE
 
-#: Name an existing exact ``tracks.csv`` is moved to before image tracks replace it.
-EXACT_TRACKS_FILE = "tracks_exact.csv"
-#: Record of the tracks.csv this module wrote (its digest and the parameters used).
-PROVENANCE_FILE = "tracks_tracker.txt"
+#: Record of the tracks.csv this module wrote (its digest and the parameters used);
+#: ``EXACT_TRACKS_FILE`` is where an existing exact ``tracks.csv`` is kept once image tracks
+#: replace it.
+PROVENANCE_FILE = TRACKER_RECORD_FILE
 
 
 def _grey(image, source):
@@ -321,9 +321,11 @@ def track_log(log_dir, max_features=300, progress=False, **options):
     """Track a log's ``frames/`` (listed in ``frames.csv``) into its ``tracks.csv``.
 
     An existing ``tracks.csv`` that this function did not write (the simulator's exact tracks)
-    is first moved to ``tracks_exact.csv``; if that name is taken by a different file the
-    function refuses rather than lose either. A ``tracks.csv`` it wrote itself (recognised by
-    the digest in ``tracks_tracker.txt``) is simply replaced.
+    is kept as ``tracks_exact.csv`` once tracking has succeeded; if that name is taken by a
+    different file the function refuses, before tracking, rather than lose either. A
+    ``tracks.csv`` it wrote itself (recognised by the digest in ``tracks_tracker.txt``) is simply
+    replaced. Until tracking succeeds nothing in the log changes (an unreadable image or a kill
+    leaves the old ``tracks.csv`` in place), and every file is replaced atomically.
 
     Parameters
     ----------
@@ -337,6 +339,7 @@ def track_log(log_dir, max_features=300, progress=False, **options):
     -------
     tracks : table, as written
     """
+    from vgraph.datasets.csv_tables import check_output_file, read_text, replace_file
     from vgraph.datasets.flightlog import (FRAMES_FILE, TRACKS_FILE, LogFormatError, read_frames,
                                            write_tracks)
 
@@ -349,19 +352,22 @@ def track_log(log_dir, max_features=300, progress=False, **options):
                              f"({len(missing)} missing in all)")
     tracks_path = log_dir / TRACKS_FILE
     exact_path = log_dir / EXACT_TRACKS_FILE
-    if tracks_path.exists() and not _written_by_tracker(log_dir, tracks_path):
-        if exact_path.exists() and _digest(exact_path) != _digest(tracks_path):
-            raise FileExistsError(
-                f"{tracks_path} was not written by the tracker and {exact_path} already holds "
-                "different tracks; move one of them away before tracking")
-        os.replace(tracks_path, exact_path)
+    check_output_file(tracks_path)                                    # before the work
+    keep_exact = tracks_path.exists() and not _written_by_tracker(log_dir, tracks_path)
+    if keep_exact and exact_path.exists() and _digest(exact_path) != _digest(tracks_path):
+        raise FileExistsError(
+            f"{tracks_path} was not written by the tracker and {exact_path} already holds "
+            "different tracks; move one of them away before tracking")
     tracker = FeatureTracker(max_features=max_features, **options)   # validates options early
     tracks = track_frames(paths, frames["t_s"], max_features=max_features, progress=progress,
                           **options)
     tracks["frame"] = frames["frame"][tracks["frame"]]
+    if keep_exact:
+        # A copy, not a move: tracks.csv exists at every moment, old or new.
+        replace_file(exact_path, read_text(tracks_path), newline="")
     write_tracks(tracks_path, tracks)
     params = tracker.params()
-    (log_dir / PROVENANCE_FILE).write_text(
-        f"sha256 {_digest(tracks_path)}\n"
-        + "".join(f"{k} {v}\n" for k, v in params.items()))
+    replace_file(log_dir / PROVENANCE_FILE,
+                 f"sha256 {_digest(tracks_path)}\n"
+                 + "".join(f"{k} {v}\n" for k, v in params.items()))
     return tracks
