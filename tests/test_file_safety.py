@@ -1,6 +1,7 @@
 """Files: temp files never follow links, outputs never land on inputs, nothing stale survives."""
 import os
 import stat
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,3 +75,199 @@ def test_write_errors_name_the_users_path_not_the_temp_file(tmp_path, case, matc
     assert str(out) in str(info.value) and ".tmp" not in str(info.value)
     with pytest.raises(OSError, match=match):
         csv_tables.check_output_file(out)
+
+
+# --------------------------------------------------------------------------------------------
+# 2, 3. estimate --out: never onto the log's inputs, never silently over a foreign file, and
+# a bad path is reported before the work
+
+
+def _run(capsys, *argv):
+    from vgraph.cli import main
+
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _one_line_error(code, err, *words):
+    assert code == 2 and err.startswith("vgraph: error: ")
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    for w in words:
+        assert w in err, err
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Make estimating fail loudly: a refused output must be refused before it."""
+    import vgraph.pipeline
+
+    def boom(*args, **kwargs):
+        raise AssertionError("estimated before checking the output")
+    monkeypatch.setattr(vgraph.pipeline, "estimate_log", boom)
+
+
+@pytest.mark.parametrize("target", ["tracks.csv", "./tracks.csv", "camera.yaml", "truth.csv",
+                                    "frames.csv", "frames/new.csv", "link", "sub/../truth.csv"])
+def test_estimate_refuses_to_write_onto_the_logs_inputs(synthetic_log_dir, capsys, no_work,
+                                                        target):
+    directory, _ = synthetic_log_dir(n_frames=8, n_points=40)
+    (directory / "frames").mkdir(exist_ok=True)
+    (directory / "sub").mkdir(exist_ok=True)
+    if not (directory / "link").exists():
+        (directory / "link").symlink_to(directory / "tracks.csv")
+    before = {p.name: p.read_bytes() for p in directory.iterdir() if p.is_file()}
+    out = f"{directory}/{target}"
+    for force in ([], ["--force"]):
+        code, _, err = _run(capsys, "estimate", directory, "--out", out, "--quiet", *force)
+        _one_line_error(code, err, str(Path(out)), "log's own files")
+    assert {p.name: p.read_bytes() for p in directory.iterdir() if p.is_file()} == before
+
+
+def test_estimate_overwrites_only_estimates_unless_forced(synthetic_log_dir, capsys, tmp_path,
+                                                          monkeypatch):
+    directory, _ = synthetic_log_dir(n_frames=8, n_points=40)
+    notes = tmp_path / "notes.csv"
+    notes.write_text("my,own\n1,2\n")
+    import vgraph.pipeline
+    real = vgraph.pipeline.estimate_log
+    calls = []
+    monkeypatch.setattr(vgraph.pipeline, "estimate_log",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    code, _, err = _run(capsys, "estimate", directory, "--out", notes, "--mode", "frame",
+                        "--quiet")
+    _one_line_error(code, err, str(notes), "not an estimates file", "--force")
+    assert notes.read_text() == "my,own\n1,2\n" and not calls
+    code, _, _ = _run(capsys, "estimate", directory, "--out", notes, "--mode", "frame",
+                      "--quiet", "--force")
+    assert code == 0 and "p_rad_s" in notes.read_text()
+    # An estimates file (this tool's own output) is replaced without --force.
+    code, _, _ = _run(capsys, "estimate", directory, "--out", notes, "--mode", "frame", "--quiet")
+    assert code == 0 and len(calls) == 2
+
+
+@pytest.mark.parametrize("case, words", [
+    ("missing_dir", ["does not exist"]), ("directory", ["is a directory"]),
+    ("read_only", ["not writable"])])
+def test_estimate_reports_a_bad_output_path_before_the_work(synthetic_log_dir, capsys, tmp_path,
+                                                            no_work, case, words):
+    directory, _ = synthetic_log_dir(n_frames=8, n_points=40)
+    out = {"missing_dir": tmp_path / "nowhere" / "est.csv", "directory": tmp_path,
+           "read_only": tmp_path / "ro" / "est.csv"}[case]
+    if case == "read_only":
+        out.parent.mkdir()
+        out.parent.chmod(0o500)
+        if os.access(out.parent, os.W_OK):     # running as root: permissions do not bind
+            pytest.skip("directory permissions are not enforced for this user")
+    code, _, err = _run(capsys, "estimate", directory, "--out", out, "--quiet")
+    _one_line_error(code, err, str(out), *words)
+    assert ".tmp" not in err
+
+
+# --------------------------------------------------------------------------------------------
+# 4. simulate / import-euroc into an existing log
+
+
+def _scenario_file(tmp_path):
+    import yaml
+
+    path = tmp_path / "short.yaml"
+    path.write_text(yaml.safe_dump({
+        "name": "short", "aircraft": "f16",
+        "initial": {"altitude_m": 120.0, "airspeed_m_s": 180.0},
+        "maneuver": [{"until_s": 0.3, "altitude_m": 120.0}],
+        "camera": {"fps": 30.0}, "environment": {"seed": 5}}))
+    return path
+
+
+def _old_log(directory):
+    """A previous flight's log: stale frames, tracks, estimates, tracker files."""
+    (directory / "frames").mkdir(parents=True)
+    (directory / "frames" / "000000.png").write_bytes(b"old image")
+    (directory / "frames" / "000999.png").write_bytes(b"old image")
+    for name in ("tracks.csv", "estimates.csv", "tracks_exact.csv", "tracks_tracker.txt",
+                 "frames.csv"):
+        (directory / name).write_text("old\n")
+
+
+def test_simulate_refuses_an_existing_log_before_flying(tmp_path, capsys):
+    out = tmp_path / "log"
+    _old_log(out)
+    # An unknown scenario would fail later: the directory is checked first.
+    code, _, err = _run(capsys, "simulate", "--scenario", "no-such-scenario", "--out", out,
+                        "--quiet")
+    _one_line_error(code, err, str(out), "not empty", "--force")
+    assert (out / "tracks.csv").read_text() == "old\n"
+
+
+def test_simulate_force_removes_the_old_logs_files(tmp_path, capsys):
+    out = tmp_path / "log"
+    _old_log(out)
+    code, _, err = _run(capsys, "simulate", "--scenario", _scenario_file(tmp_path), "--out", out,
+                        "--quiet", "--force")
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir()) == ["camera.yaml", "tracks.csv", "truth.csv"]
+    log = flightlog.read_log(out)
+    assert len(log.tracks["frame"]) > 0
+
+
+def test_log_directory_with_foreign_files_is_refused_even_with_force(tmp_path, capsys):
+    out = tmp_path / "log"
+    _old_log(out)
+    (out / "thesis.tex").write_text("mine\n")
+    (out / "frames" / "holiday.jpg").write_bytes(b"mine")
+    for force in ([], ["--force"]):
+        code, _, err = _run(capsys, "simulate", "--scenario", _scenario_file(tmp_path),
+                            "--out", out, "--quiet", *force)
+        _one_line_error(code, err, str(out), "not a log's", "thesis.tex", "frames/holiday.jpg")
+    assert (out / "thesis.tex").read_text() == "mine\n"
+    assert (out / "frames" / "000999.png").exists() and (out / "tracks.csv").exists()
+
+
+def test_simulate_into_a_file_or_unwritable_place_is_refused(tmp_path, capsys):
+    target = tmp_path / "a_file"
+    target.write_text("x\n")
+    code, _, err = _run(capsys, "simulate", "--out", target, "--quiet")
+    _one_line_error(code, err, str(target), "not a directory")
+    assert target.read_text() == "x\n"
+
+
+def test_import_euroc_refuses_then_replaces_an_old_log(tmp_path, capsys):
+    from test_euroc import _recording
+
+    _recording(tmp_path / "rec", n_frames=4)
+    out = tmp_path / "log"
+    _old_log(out)
+    code, _, err = _run(capsys, "import-euroc", tmp_path / "rec", "--out", out, "--quiet")
+    _one_line_error(code, err, str(out), "not empty", "--force")
+    assert (out / "tracks.csv").read_text() == "old\n"
+    code, _, err = _run(capsys, "import-euroc", tmp_path / "rec", "--out", out, "--quiet",
+                        "--force")
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir()) == ["camera.yaml", "frames", "frames.csv",
+                                                     "truth.csv"]
+    assert sorted(p.name for p in (out / "frames").iterdir()) == [
+        f"{k:06d}.png" for k in range(len(flightlog.read_frames(out / "frames.csv")["file"]))]
+
+
+# --------------------------------------------------------------------------------------------
+# 6. EuRoC frame files stay inside cam0/data
+
+
+@pytest.mark.parametrize("name", ["/etc/passwd", "../../../secret.png", "../data.csv",
+                                  "link.png"])
+def test_import_euroc_refuses_image_names_outside_the_data_folder(tmp_path, capsys, name):
+    from test_euroc import _recording
+
+    stamps = _recording(tmp_path / "rec", n_frames=4)
+    (tmp_path / "secret.png").write_bytes(b"secret")
+    data = tmp_path / "rec" / "mav0" / "cam0" / "data"
+    (data / "link.png").symlink_to(tmp_path / "secret.png")
+    csv_path = data.parent / "data.csv"
+    lines = csv_path.read_text().splitlines()
+    lines[2] = f"{stamps[1]},{name}"
+    csv_path.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "log"
+    code, _, err = _run(capsys, "import-euroc", tmp_path / "rec", "--out", out, "--quiet")
+    _one_line_error(code, err, f"{csv_path}: line 3", "outside")
+    assert not out.exists() or not (out / "frames").exists()
