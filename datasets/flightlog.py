@@ -486,8 +486,13 @@ def check_estimates_output(path, log_dir, force=False):
     log_real = os.path.realpath(os.fspath(log_dir))
     inputs = [os.path.join(log_real, n) for n in LOG_FILES if n != ESTIMATES_FILE]
     frames_dir = os.path.join(log_real, FRAMES_DIR)
-    if target in inputs or target == frames_dir or target.startswith(frames_dir + os.sep):
-        which = os.path.relpath(target, log_real)
+    # realpath catches ./, .. and symlinks; samefile also catches a hard link to an input.
+    same = os.path.exists(target) and any(os.path.exists(i) and os.path.samefile(target, i)
+                                          for i in inputs)
+    if same or target in inputs or target == frames_dir or target.startswith(frames_dir + os.sep):
+        which = next((os.path.basename(i) for i in inputs if os.path.exists(i) and
+                      os.path.exists(target) and os.path.samefile(target, i)),
+                     os.path.relpath(target, log_real))
         raise ValueError(f"{path}: is one of the log's own files ({which}); write the estimates "
                          f"elsewhere, e.g. {os.path.join(os.fspath(log_dir), ESTIMATES_FILE)}")
     check_output_file(path)

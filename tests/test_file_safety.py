@@ -108,7 +108,8 @@ def no_work(monkeypatch):
 
 
 @pytest.mark.parametrize("target", ["tracks.csv", "./tracks.csv", "camera.yaml", "truth.csv",
-                                    "frames.csv", "frames/new.csv", "link", "sub/../truth.csv"])
+                                    "frames.csv", "frames/new.csv", "link", "sub/../truth.csv",
+                                    "hardlink"])
 def test_estimate_refuses_to_write_onto_the_logs_inputs(synthetic_log_dir, capsys, no_work,
                                                         target):
     directory, _ = synthetic_log_dir(n_frames=8, n_points=40)
@@ -116,6 +117,8 @@ def test_estimate_refuses_to_write_onto_the_logs_inputs(synthetic_log_dir, capsy
     (directory / "sub").mkdir(exist_ok=True)
     if not (directory / "link").exists():
         (directory / "link").symlink_to(directory / "tracks.csv")
+    if not (directory / "hardlink").exists():
+        os.link(directory / "tracks.csv", directory / "hardlink")
     before = {p.name: p.read_bytes() for p in directory.iterdir() if p.is_file()}
     out = f"{directory}/{target}"
     for force in ([], ["--force"]):
