@@ -20,6 +20,7 @@ from tqdm import tqdm
 from vgraph.results import FrameEstimate, Status
 
 from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
+from .chords import chord_factor, measure_chords
 from .noise import CausalFlowNoise
 from .parameters import NOISE_WARMUP_S, GraphParameters
 from .prepare import prepare_log
@@ -98,10 +99,31 @@ class TwoStageRun:
         t_cam = est.atUnit3(T(k)).point3() if self.log.frames[k].ok else None
         return est.atVector(W(k)), t_cam, self.rate_backend.marginal(W(k), 3)
 
-    def add_angles(self, k, sigma_flow, omega_body, t_cam, rate_cov):
-        """Stage two: frame ``k``'s factors, given stage one's values, into the angle backend."""
+    def add_angles(self, k, sigma_flow, omega_body, t_cam, rate_cov, extra=()):
+        """Stage two: frame ``k``'s factors, given stage one's values, into the angle backend;
+        ``extra``: more factors over this and earlier frames' angle keys (chords)."""
         graph, values, keys = self.angles.frame(k, sigma_flow, omega_body, t_cam, rate_cov)
+        for factor in extra:
+            graph.add(factor)
         self.angle_backend.add(graph, values, keys, self.log.frames[k].t_s)
+
+    def chords_ending(self, rates, sigma_flow):
+        """``{j: [chord factors of the pairs (i, j)]}`` from stage one's ``rates`` (as
+        :meth:`rates_of` gives them), empty unless ``params.chord_lag_s`` > 0. Frames a chord
+        spans count as having wind-angle evidence."""
+        p, log = self.log.params, self.log
+        if p.chord_lag_s <= 0:
+            return {}
+        lag = max(1, int(round(p.chord_lag_s / log.dt_s[0])))
+        sigma_bearing = sigma_flow * np.sqrt(2.0) * log.dt_s[0]  # rad: pixel noise / focal
+        found = measure_chords(log.frames, log.R_body_paper, np.array([r[0] for r in rates]),
+                               lag, sigma_bearing, p.robust_kernel, p.robust_threshold,
+                               directions=[r[1] for r in rates])
+        out = {}
+        for chord in found:
+            out.setdefault(chord.j, []).append(chord_factor(chord))
+            self.angles.parallax.update(range(chord.i, chord.j + 1))
+        return out
 
     def report(self, k, omega_body, rate_cov):
         """Frame ``k``'s FrameEstimate from the angle backend's current estimate."""
@@ -163,8 +185,9 @@ class GraphEstimator:
         for k in progress_steps(K, "rates", progress):
             run.add_rates(k, sigma)
         rates = [run.rates_of(k) for k in range(K)]
+        chords = run.chords_ending(rates, sigma)
         for k in progress_steps(K, "wind angles", progress):
-            run.add_angles(k, sigma, *rates[k])
+            run.add_angles(k, sigma, *rates[k], extra=chords.get(k, ()))
         return [run.report(k, rates[k][0], rates[k][2]) for k in range(K)]
 
 

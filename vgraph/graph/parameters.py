@@ -113,6 +113,10 @@ class GraphParameters:
         Pitch offset of the valley search's starts, deg (0: off). Default None: 12 offline
         (:data:`DEFAULT_VALLEY_SEARCH_DEG`), 0 for the fixed-lag smoother.
         docs/tuning.md#graphparametersvalley_search_deg
+    chord_lag_s : float
+        Baseline of the long-baseline chord factors in stage two, s (0: off, the instantaneous
+        graph alone). Offline modes (smoother, isam2) only. Default 0 until measured across
+        the scenarios (:mod:`vgraph.graph.chords`).
     """
 
     pixel_noise_px: float | None = None
@@ -136,6 +140,7 @@ class GraphParameters:
     min_parallax_snr: float = 4.0
     min_wind_features: int = 5
     valley_search_deg: float | None = None
+    chord_lag_s: float = 0.0
 
     def __post_init__(self):
         if self.pixel_noise_px is not None and not (np.isfinite(self.pixel_noise_px)
@@ -151,6 +156,9 @@ class GraphParameters:
         if self.valley_search_deg is not None and not 0 <= self.valley_search_deg < 45:
             raise ValueError(f"GraphParameters.valley_search_deg must be None or in [0, 45) "
                              f"deg, got {self.valley_search_deg!r}")
+        if not (np.isfinite(self.chord_lag_s) and self.chord_lag_s >= 0):
+            raise ValueError(f"GraphParameters.chord_lag_s must be non-negative and finite, "
+                             f"got {self.chord_lag_s!r}")
         if not (self.max_wind_sigma_rad > 0):  # inf allowed: never no_parallax
             raise ValueError(f"GraphParameters.max_wind_sigma_rad must be positive, "
                              f"got {self.max_wind_sigma_rad!r}")

@@ -1,0 +1,76 @@
+"""Long-baseline chords (vgraph.graph.chords) against simulated truth."""
+import gtsam
+import numpy as np
+import pytest
+
+from vgraph.datasets.synthetic import make_synthetic_log
+from vgraph.evaluate import evaluate
+from vgraph.flow import log_flows
+from vgraph.graph import GraphParameters, SmootherEstimator
+from vgraph.graph.chords import attitude_chain, pair_chord
+from vgraph.results import estimates_to_columns
+
+
+@pytest.fixture(scope="module")
+def exact_log():
+    return make_synthetic_log(n_frames=31, n_points=150)
+
+
+def test_attitude_chain_follows_the_flown_attitude(exact_log):
+    log = exact_log
+    omegas = np.array([log.omega_body(t) for t in log.frame_t_s])
+    R = attitude_chain(omegas, log.frame_t_s)
+    R_true = np.einsum("ji,mjk->mik", log.R_ned_body[0], log.R_ned_body)  # relative to frame 0
+    err = [np.linalg.norm(gtsam.Rot3.Logmap(gtsam.Rot3(a.T @ b))) for a, b in zip(R, R_true)]
+    # 30 steps, each within the third-order bound of 4e-6 rad (test_track_factors)
+    assert max(err) < 30 * 4e-6
+
+
+def _rays(log, frame, ids):
+    """Unit rays, paper camera axes, of points ``ids`` at ``frame`` (exact projections)."""
+    eta = log.eta_paper(frame, ids)
+    return eta / np.linalg.norm(eta, axis=1)[:, None]
+
+
+def test_pair_chord_recovers_the_chord_and_corrects_the_rotation(exact_log):
+    log = exact_log
+    i, j = 0, 30
+    ids = np.intersect1d(log.tracks["track_id"][log.tracks["frame"] == i],
+                         log.tracks["track_id"][log.tracks["frame"] == j])
+    R_bp = log.camera.R_body_paper
+    Rc_i, Rc_j = log.R_ned_body[i] @ R_bp, log.R_ned_body[j] @ R_bp
+    Q_true = Rc_i.T @ Rc_j
+    chord = Rc_i.T @ (log.position_ned[j] - log.position_ned[i])
+    chord /= np.linalg.norm(chord)
+    # start 0.5 deg off in rotation and 5 deg off in the chord
+    Q0 = Q_true @ gtsam.Rot3.Expmap(np.deg2rad([0.3, -0.4, 0.1])).matrix()
+    c0 = gtsam.Rot3.Expmap(np.deg2rad([3.0, 4.0, 0.0])).matrix() @ chord
+    c, cov, delta = pair_chord(_rays(log, i, ids), _rays(log, j, ids), Q0, c0, 1e-4, None, 2.0)
+    assert np.degrees(np.arccos(min(1.0, c @ chord))) < 1e-4
+    Q = Q0 @ gtsam.Rot3.Expmap(delta).matrix()
+    assert np.linalg.norm(gtsam.Rot3.Logmap(gtsam.Rot3(Q_true.T @ Q))) < 1e-7
+    assert cov.shape == (2, 2) and np.all(np.linalg.eigvalsh(cov) > 0)
+
+
+def test_chords_give_wind_angles_where_a_frame_has_no_parallax():
+    # a scene 1.5-5 km away at 100 m/s, 0.5 px: a frame's own flow barely places the FOE
+    log = make_synthetic_log(n_frames=61, n_points=250, depth_range_m=(1500.0, 5000.0),
+                             far_fraction=0.0, noise_px=0.5, seed=3)
+    flows = log_flows(log)
+    results = {}
+    for lag in (0.0, 1.0):
+        est = SmootherEstimator(GraphParameters(chord_lag_s=lag)).estimate(flows, log.camera)
+        cols = estimates_to_columns(est)
+        err = evaluate(cols, log.truth)
+        fin = np.isfinite(cols["alpha_rad"])
+        z = ((cols["alpha_rad"][fin]
+              - np.interp(cols["t_s"][fin], log.truth["t_s"], log.truth["alpha_rad"]))
+             / cols["sigma_alpha_rad"][fin])
+        results[lag] = (fin.mean(), np.rad2deg(err["alpha"]["rms"]),
+                        np.rad2deg(err["beta"]["rms"]), np.mean(np.abs(z) < 3))
+    frac0, *_ = results[0.0]
+    frac1, alpha1, beta1, within = results[1.0]
+    # measured: 3% of frames without chords, all 61 with them at 0.39 / 0.44 deg, all in 3 sigma
+    assert frac0 < 0.5 and frac1 > 0.95
+    assert alpha1 < 0.8 and beta1 < 0.8  # deg, over every frame
+    assert within >= 0.95

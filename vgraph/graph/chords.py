@@ -1,0 +1,228 @@
+"""Long-baseline evidence for the wind-axis angles: the chord of the flight path between frames.
+
+A track seen at frames ``i`` and ``j = i + L`` gives two rays that are coplanar with the chord
+of the path between them (:func:`vgraph.factors.track_factors.coplanarity_residual`), whatever
+the point's depth. Over a baseline of a second or two the chord is well determined even where a
+frame's instantaneous parallax is below the noise (a scene kilometres away). Per pair of frames:
+
+1. the relative rotation from stage one's rates (third-order increments), then
+2. a Gauss-Newton solve of every common track's coplanarity over a correction of that rotation
+   (3) and the chord's direction (2), robust per track; the chord's 2x2 covariance with the
+   rotation marginalised out;
+3. a factor over stage two's angle keys ``A(i..j)``: the chord the angles predict (the
+   trapezoid sum of the body velocity directions, turned by the attitudes between) against the
+   measured one.
+
+Speed is taken constant over a pair (its changes only reweigh the sum slightly). Each track
+observation serves two pairs (as ``i`` and as ``j``), so each chord's covariance is doubled.
+"""
+from dataclasses import dataclass
+from functools import partial
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import A
+
+from vgraph.factors import track_factors as tf
+
+#: Each observation enters two pairs: the chord covariance is scaled by this.
+REUSE_INFLATION = 2.0
+#: Fewer common tracks than this: no chord for the pair.
+MIN_CHORD_TRACKS = 8
+#: Gauss-Newton iterations of a pair's solve at most (it starts near the answer).
+PAIR_ITERATIONS = 6
+#: Tracks used per pair at most (spread over the common ones; more cost time, not accuracy).
+MAX_CHORD_TRACKS = 200
+
+
+def attitude_chain(omegas, t_s):
+    """Attitudes (world from body) integrated from body rates, the first the identity.
+
+    Parameters
+    ----------
+    omegas : array, shape (K, 3)
+        Body rates, rad/s.
+    t_s : array, shape (K,)
+        Times, s.
+
+    Returns
+    -------
+    array, shape (K, 3, 3)
+    """
+    R = [np.eye(3)]
+    for k in range(len(t_s) - 1):
+        theta, _, _ = tf.rotation_increment(omegas[k], omegas[k + 1], t_s[k + 1] - t_s[k])
+        R.append(R[-1] @ gtsam.Rot3.Expmap(theta).matrix())
+    return np.array(R)
+
+
+def tangent_basis(c):
+    """Two unit vectors (3, 2) completing unit ``c`` to a right-handed basis."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(c[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    b1 = np.cross(c, a)
+    b1 /= np.linalg.norm(b1)
+    return np.column_stack([b1, np.cross(c, b1)])
+
+
+def _unit_rays(flow, index):
+    m = np.column_stack([flow.mu[index], flow.nu[index], np.ones(len(index))])
+    return m / np.linalg.norm(m, axis=1)[:, None]
+
+
+def pair_chord(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
+    """Chord direction between two frames from their common tracks' rays.
+
+    Parameters
+    ----------
+    m_i, m_j : array, shape (N, 3)
+        Unit rays of the N tracks, camera axes of frames i and j.
+    Q : array, shape (3, 3)
+        Camera i from camera j, from the rates (corrected here).
+    c0 : array, shape (3,)
+        Starting chord direction, camera i axes, signed along the motion.
+    sigma_bearing : float
+        Ray noise, rad.
+    kernel, k
+        Robust kernel per track (:func:`vgraph.factors.gtsam_factors.robust_weights`).
+
+    Returns
+    -------
+    c : array, shape (3,)
+        Unit chord, camera i axes.
+    cov : array, shape (2, 2)
+        Its covariance in ``tangent_basis(c)``, rotation correction marginalised, rad^2.
+    delta : array, shape (3,)
+        The rotation correction, ``Q Exp(delta)``, rad.
+    """
+    from vgraph.factors.gtsam_factors import robust_weights
+
+    I3, zero = np.eye(3), np.zeros(3)
+    delta, c = np.zeros(3), c0 / np.linalg.norm(c0)
+    H, sig = None, None
+    for it in range(PAIR_ITERATIONS):
+        Qd = Q @ gtsam.Rot3.Expmap(delta).matrix()
+        if it < 2:  # each track's sigma, at the start and once more near the answer
+            sig = np.maximum(tf.coplanarity_sigma(I3, zero, Qd, c, m_i, m_j, sigma_bearing),
+                             1e-3 * sigma_bearing)
+        e, J = tf.coplanarity_residual(I3, zero, Qd, c, m_i, m_j, True)
+        r = e / sig
+        w = robust_weights(r, kernel, k)
+        B = tangent_basis(c)
+        Jx = np.hstack([J[2], J[3] @ B]) / sig[:, None]
+        Jw = Jx * w[:, None]
+        H = Jw.T @ Jx
+        dx = -np.linalg.solve(H + 1e-12 * np.trace(H) * np.eye(5), Jw.T @ r)
+        delta = delta + dx[:3]
+        c = c + B @ dx[3:]
+        c /= np.linalg.norm(c)
+        if np.linalg.norm(dx) < 1e-7 * sigma_bearing:
+            break
+    cov = np.linalg.inv(H)[3:, 3:]
+    # the last step moved c: express the covariance in the basis at c (first order: the same)
+    return c, cov, delta
+
+
+@dataclass(frozen=True)
+class Chord:
+    """One pair's measured chord and what the angle keys need to predict it.
+
+    ``c`` (3,) unit chord and ``basis`` (3, 2) its tangent basis, camera axes of frame ``i``;
+    ``cov`` (2, 2) covariance in that basis, rad^2; ``M`` (j - i + 1, 3, 3): frame ``m``'s body
+    velocity direction times ``M[m - i]`` is its trapezoid share of the chord, camera i axes.
+    """
+
+    i: int
+    j: int
+    c: np.ndarray
+    basis: np.ndarray
+    cov: np.ndarray
+    M: np.ndarray
+
+
+def measure_chords(frames, R_body_paper, omegas, lag_frames, sigma_bearing, kernel, k,
+                   directions=None):
+    """Chords of every pair of frames ``lag_frames`` apart with enough common tracks.
+
+    Parameters
+    ----------
+    frames : sequence of PreparedFrame
+    R_body_paper : array, shape (3, 3)
+    omegas : array, shape (K, 3)
+        Stage one's body rates, rad/s.
+    lag_frames : int
+    sigma_bearing : float
+        Ray noise, rad.
+    kernel, k
+        Robust kernel per track.
+    directions : sequence of array (3,) or None, optional
+        Stage one's translation directions (paper camera axes, None without features): the
+        sign of each chord's start. Default: the body x axis.
+
+    Returns
+    -------
+    list of Chord
+    """
+    t = np.array([f.t_s for f in frames])
+    Rw = attitude_chain(np.asarray(omegas, float), t)
+    R = R_body_paper
+    forward = R.T @ np.array([1.0, 0.0, 0.0])
+    out = []
+    for i in range(len(frames) - lag_frames):
+        j = i + lag_frames
+        fi, fj = frames[i], frames[j]
+        if not (fi.ok and fj.ok):
+            continue
+        _, a, b = np.intersect1d(fi.flow.track_id, fj.flow.track_id, return_indices=True)
+        if len(a) < MIN_CHORD_TRACKS:
+            continue
+        if len(a) > MAX_CHORD_TRACKS:
+            keep = np.linspace(0, len(a) - 1, MAX_CHORD_TRACKS).round().astype(int)
+            a, b = a[keep], b[keep]
+        m_i, m_j = _unit_rays(fi.flow, a), _unit_rays(fj.flow, b)
+        # camera i from camera m, for every m in i..j
+        Q = np.einsum("ab,mbc,cd->mad", R.T @ Rw[i].T, Rw[i:j + 1], R)
+        mid = Q[(j - i) // 2] @ (directions[i + (j - i) // 2]
+                                 if directions is not None
+                                 and directions[i + (j - i) // 2] is not None else forward)
+        n = np.cross(m_i, m_j @ Q[-1].T)
+        c0 = np.linalg.eigh(n.T @ n)[1][:, 0]
+        c0 = c0 if c0 @ mid >= 0 else -c0
+        c, cov, delta = pair_chord(m_i, m_j, Q[-1], c0, sigma_bearing, kernel, k)
+        if not np.all(np.isfinite(cov)):
+            continue
+        # share the rotation correction along the pair, in proportion to time
+        frac = (t[i:j + 1] - t[i]) / (t[j] - t[i])
+        Q = np.array([q @ gtsam.Rot3.Expmap(f * delta).matrix() for q, f in zip(Q, frac)])
+        dts = np.diff(t[i:j + 1])
+        w = np.concatenate([[0.5 * dts[0]], 0.5 * (dts[:-1] + dts[1:]), [0.5 * dts[-1]]])
+        out.append(Chord(i, j, c, tangent_basis(c), REUSE_INFLATION * cov,
+                         w[:, None, None] * (Q @ R.T)))
+    return out
+
+
+def _chord_error(chord, this, values, H):
+    keys = this.keys()
+    ab = np.array([values.atVector(key) for key in keys])  # (n, 2)
+    ca, sa, cb, sb = np.cos(ab[:, 0]), np.sin(ab[:, 0]), np.cos(ab[:, 1]), np.sin(ab[:, 1])
+    # velocity_direction_from_wind_angles, vectorised over the pair's frames
+    d = np.column_stack([ca * cb, sb, sa * cb])
+    S = np.einsum("mij,mj->i", chord.M, d)
+    s = np.linalg.norm(S)
+    c = S / s
+    if H is not None:
+        P = chord.basis.T @ (np.eye(3) - np.outer(c, c)) / s  # (2, 3)
+        zero = np.zeros_like(ca)
+        Hd = np.stack([np.column_stack([-sa * cb, zero, ca * cb]),
+                       np.column_stack([-ca * sb, cb, -sa * sb])], axis=2)  # (n, 3, 2)
+        J = np.einsum("ai,mij,mjb->mab", P, chord.M, Hd)
+        for m in range(len(keys)):
+            H[m] = np.asfortranarray(J[m])
+    return chord.basis.T @ c
+
+
+def chord_factor(chord):
+    """Factor over ``A(i) .. A(j)``: the chord the angles predict, in the measured chord's
+    tangent basis (2,), with the measured covariance."""
+    keys = [A(m) for m in range(chord.i, chord.j + 1)]
+    return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Covariance(chord.cov), keys,
+                              partial(_chord_error, chord))
