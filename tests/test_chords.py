@@ -6,7 +6,7 @@ import pytest
 from vgraph.datasets.synthetic import make_synthetic_log
 from vgraph.evaluate import evaluate
 from vgraph.flow import log_flows
-from vgraph.graph import GraphParameters, SmootherEstimator
+from vgraph.graph import FixedLagEstimator, GraphParameters, SmootherEstimator
 from vgraph.graph.chords import attitude_chain, pair_chord
 from vgraph.results import estimates_to_columns
 
@@ -74,3 +74,22 @@ def test_chords_give_wind_angles_where_a_frame_has_no_parallax():
     assert frac0 < 0.5 and frac1 > 0.95
     assert alpha1 < 0.8 and beta1 < 0.8  # deg, over every frame
     assert within >= 0.95
+
+
+def test_causal_chords_start_once_a_baseline_has_passed():
+    log = make_synthetic_log(n_frames=61, n_points=250, depth_range_m=(1500.0, 5000.0),
+                             far_fraction=0.0, noise_px=0.5, seed=3)
+    flows = log_flows(log)
+    with pytest.raises(ValueError, match="window longer"):
+        FixedLagEstimator(lag_s=1.0, chord_lag_s=1.0).estimate(flows, log.camera)
+    est = FixedLagEstimator(lag_s=1.5, chord_lag_s=1.0).estimate(flows, log.camera)
+    cols = estimates_to_columns(est)
+    fin = np.isfinite(cols["alpha_rad"])
+    # measured: angles from frame 30 (the first pair's end) on, 1.03 / 1.11 deg RMS
+    assert fin[30:].mean() > 0.95
+    err = evaluate(cols, log.truth)
+    assert np.rad2deg(err["alpha"]["rms"]) < 2.0 and np.rad2deg(err["beta"]["rms"]) < 2.0
+    # causal: the estimate of a frame does not change when later frames change
+    cut = FixedLagEstimator(lag_s=1.5, chord_lag_s=1.0).estimate(flows[:45], log.camera)
+    assert all(a.alpha == b.alpha or (np.isnan(a.alpha) and np.isnan(b.alpha))
+               for a, b in zip(est[:45], cut))

@@ -139,64 +139,76 @@ class Chord:
     M: np.ndarray
 
 
-def measure_chords(frames, R_body_paper, omegas, lag_frames, sigma_bearing, kernel, k,
-                   directions=None):
-    """Chords of every pair of frames ``lag_frames`` apart with enough common tracks.
+def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
+                  direction_mid=None):
+    """The chord of frames ``i`` and ``j`` from their common tracks, or None (too few tracks,
+    a frame without features, or no solution).
 
     Parameters
     ----------
     frames : sequence of PreparedFrame
     R_body_paper : array, shape (3, 3)
-    omegas : array, shape (K, 3)
-        Stage one's body rates, rad/s.
-    lag_frames : int
+    omegas : array, shape (j - i + 1, 3)
+        Stage one's body rates at frames ``i .. j``, rad/s.
+    i, j : int
     sigma_bearing : float
         Ray noise, rad.
     kernel, k
         Robust kernel per track.
-    directions : sequence of array (3,) or None, optional
-        Stage one's translation directions (paper camera axes, None without features): the
-        sign of each chord's start. Default: the body x axis.
+    direction_mid : array, shape (3,), optional
+        Stage one's translation direction at the middle frame (paper camera axes): the sign of
+        the chord. Default: the body x axis.
 
     Returns
     -------
-    list of Chord
+    Chord or None
     """
-    t = np.array([f.t_s for f in frames])
-    Rw = attitude_chain(np.asarray(omegas, float), t)
+    fi, fj = frames[i], frames[j]
+    if not (fi.ok and fj.ok):
+        return None
+    _, a, b = np.intersect1d(fi.flow.track_id, fj.flow.track_id, return_indices=True)
+    if len(a) < MIN_CHORD_TRACKS:
+        return None
+    if len(a) > MAX_CHORD_TRACKS:
+        keep = np.linspace(0, len(a) - 1, MAX_CHORD_TRACKS).round().astype(int)
+        a, b = a[keep], b[keep]
     R = R_body_paper
-    forward = R.T @ np.array([1.0, 0.0, 0.0])
+    m_i, m_j = _unit_rays(fi.flow, a), _unit_rays(fj.flow, b)
+    t = np.array([f.t_s for f in frames[i:j + 1]])
+    # camera i from camera m, for every m in i..j (attitudes relative to frame i)
+    Q = np.einsum("ab,mbc,cd->mad", R.T, attitude_chain(np.asarray(omegas, float), t), R)
+    forward = R.T @ np.array([1.0, 0.0, 0.0]) if direction_mid is None else direction_mid
+    mid = Q[(j - i) // 2] @ forward
+    n = np.cross(m_i, m_j @ Q[-1].T)
+    c0 = np.linalg.eigh(n.T @ n)[1][:, 0]
+    c0 = c0 if c0 @ mid >= 0 else -c0
+    c, cov, delta = pair_chord(m_i, m_j, Q[-1], c0, sigma_bearing, kernel, k)
+    if not np.all(np.isfinite(cov)):
+        return None
+    # share the rotation correction along the pair, in proportion to time
+    frac = (t - t[0]) / (t[-1] - t[0])
+    Q = np.array([q @ gtsam.Rot3.Expmap(f * delta).matrix() for q, f in zip(Q, frac)])
+    dts = np.diff(t)
+    w = np.concatenate([[0.5 * dts[0]], 0.5 * (dts[:-1] + dts[1:]), [0.5 * dts[-1]]])
+    return Chord(i, j, c, tangent_basis(c), REUSE_INFLATION * cov,
+                 w[:, None, None] * (Q @ R.T))
+
+
+def measure_chords(frames, R_body_paper, omegas, lag_frames, sigma_bearing, kernel, k,
+                   directions=None):
+    """:func:`measure_chord` of every pair of frames ``lag_frames`` apart that has one.
+
+    ``omegas`` (K, 3): stage one's body rates of every frame; ``directions``: its translation
+    directions (None for a frame without features), for the chords' signs.
+    """
     out = []
     for i in range(len(frames) - lag_frames):
         j = i + lag_frames
-        fi, fj = frames[i], frames[j]
-        if not (fi.ok and fj.ok):
-            continue
-        _, a, b = np.intersect1d(fi.flow.track_id, fj.flow.track_id, return_indices=True)
-        if len(a) < MIN_CHORD_TRACKS:
-            continue
-        if len(a) > MAX_CHORD_TRACKS:
-            keep = np.linspace(0, len(a) - 1, MAX_CHORD_TRACKS).round().astype(int)
-            a, b = a[keep], b[keep]
-        m_i, m_j = _unit_rays(fi.flow, a), _unit_rays(fj.flow, b)
-        # camera i from camera m, for every m in i..j
-        Q = np.einsum("ab,mbc,cd->mad", R.T @ Rw[i].T, Rw[i:j + 1], R)
-        mid = Q[(j - i) // 2] @ (directions[i + (j - i) // 2]
-                                 if directions is not None
-                                 and directions[i + (j - i) // 2] is not None else forward)
-        n = np.cross(m_i, m_j @ Q[-1].T)
-        c0 = np.linalg.eigh(n.T @ n)[1][:, 0]
-        c0 = c0 if c0 @ mid >= 0 else -c0
-        c, cov, delta = pair_chord(m_i, m_j, Q[-1], c0, sigma_bearing, kernel, k)
-        if not np.all(np.isfinite(cov)):
-            continue
-        # share the rotation correction along the pair, in proportion to time
-        frac = (t[i:j + 1] - t[i]) / (t[j] - t[i])
-        Q = np.array([q @ gtsam.Rot3.Expmap(f * delta).matrix() for q, f in zip(Q, frac)])
-        dts = np.diff(t[i:j + 1])
-        w = np.concatenate([[0.5 * dts[0]], 0.5 * (dts[:-1] + dts[1:]), [0.5 * dts[-1]]])
-        out.append(Chord(i, j, c, tangent_basis(c), REUSE_INFLATION * cov,
-                         w[:, None, None] * (Q @ R.T)))
+        mid = directions[(i + j) // 2] if directions is not None else None
+        chord = measure_chord(frames, R_body_paper, omegas[i:j + 1], i, j, sigma_bearing,
+                              kernel, k, mid)
+        if chord is not None:
+            out.append(chord)
     return out
 
 

@@ -20,7 +20,7 @@ from tqdm import tqdm
 from vgraph.results import FrameEstimate, Status
 
 from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
-from .chords import chord_factor, measure_chords
+from .chords import chord_factor, measure_chord, measure_chords
 from .noise import CausalFlowNoise
 from .parameters import NOISE_WARMUP_S, GraphParameters
 from .prepare import prepare_log
@@ -106,6 +106,28 @@ class TwoStageRun:
         for factor in extra:
             graph.add(factor)
         self.angle_backend.add(graph, values, keys, self.log.frames[k].t_s)
+
+    def chord_ending_at(self, k, sigma_flow):
+        """The chord factor of the pair ending at frame ``k`` (a list of at most one), from the
+        rate backend's current estimates of frames ``k - lag .. k``: causal."""
+        p, log = self.log.params, self.log
+        if p.chord_lag_s <= 0:
+            return []
+        lag = max(1, int(round(p.chord_lag_s / log.dt_s[0])))
+        i = k - lag
+        if i < 0:
+            return []
+        est = self.rate_backend.estimate()
+        omegas = np.array([est.atVector(W(m)) for m in range(i, k + 1)])
+        mid = (i + k) // 2
+        t_mid = est.atUnit3(T(mid)).point3() if log.frames[mid].ok else None
+        chord = measure_chord(log.frames, log.R_body_paper, omegas, i, k,
+                              sigma_flow * np.sqrt(2.0) * log.dt_s[0], p.robust_kernel,
+                              p.robust_threshold, t_mid)
+        if chord is None:
+            return []
+        self.angles.parallax.update(range(i, k + 1))
+        return [chord_factor(chord)]
 
     def chords_ending(self, rates, sigma_flow):
         """``{j: [chord factors of the pairs (i, j)]}`` from stage one's ``rates`` (as
@@ -244,6 +266,10 @@ class FixedLagEstimator(GraphEstimator):
         if K > 1 and self.lag_s <= float(np.max(log.dt_s[1:])):
             raise ValueError(f"lag_s = {self.lag_s} s must exceed the largest interval between "
                              f"flows ({float(np.max(log.dt_s[1:])):.3g} s)")
+        p = log.params
+        if p.chord_lag_s > 0 and not p.chord_lag_s + float(np.max(log.dt_s)) < self.lag_s:
+            raise ValueError(f"chord_lag_s = {p.chord_lag_s} s needs a fixed-lag window longer "
+                             f"than itself by a frame interval (lag_s = {self.lag_s} s)")
         run = TwoStageRun(log, self.backend(), self.backend())
         noise = CausalFlowNoise(log, self.noise_warmup_s)
         out = []
@@ -252,7 +278,7 @@ class FixedLagEstimator(GraphEstimator):
             # Only link directions still inside the window (older ones are marginalised).
             run.add_rates(k, sigma, max_direction_gap_s=0.5 * self.lag_s)
             omega, t_cam, rate_cov = run.rates_of(k)
-            run.add_angles(k, sigma, omega, t_cam, rate_cov)
+            run.add_angles(k, sigma, omega, t_cam, rate_cov, extra=run.chord_ending_at(k, sigma))
             out.append(run.report(k, omega, rate_cov))
             run.angles.update_previous(run.angle_backend.estimate().atVector(A(k)))
             run.angles.forget(k)

@@ -115,8 +115,8 @@ class GraphParameters:
         docs/tuning.md#graphparametersvalley_search_deg
     chord_lag_s : float
         Baseline of the long-baseline chord factors in stage two, s (0: off, the instantaneous
-        graph alone). Offline modes (smoother, isam2) only. Default 0 until measured across
-        the scenarios (:mod:`vgraph.graph.chords`).
+        graph alone); the fixed-lag window must be longer. Default 0 until measured across the
+        scenarios (:mod:`vgraph.graph.chords`).
     """
 
     pixel_noise_px: float | None = None
