@@ -23,6 +23,17 @@ import numpy as np
 from .gtsam_factors import _frame_error
 
 
+def cross_rows(a, b):
+    """Row-wise ``a x b`` of arrays (N, 3) or (3,) broadcast against (N, 3); ``np.cross``
+    without its per-call axis handling, which dominates at these sizes."""
+    a, b = np.broadcast_arrays(a, b)
+    out = np.empty(a.shape)
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 def skew(v):
     """``[v]x``, shape (3, 3): ``skew(v) @ x == cross(v, x)``."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
@@ -139,18 +150,18 @@ def coplanarity_residual(R_i, p_i, R_j, p_j, u_i, u_j, want_jacobians=False):
     """
     b_i, b_j = u_i @ R_i.T, u_j @ R_j.T
     c = p_j - p_i
-    n = np.cross(c, b_i)
+    n = cross_rows(c, b_i)
     n_len = np.maximum(np.linalg.norm(n, axis=1), 1e-300)
     n_hat = n / n_len[:, None]
     e = np.einsum("ij,ij->i", b_j, n_hat)
     if not want_jacobians:
         return e, None
     g = (b_j - e[:, None] * n_hat) / n_len[:, None]  # d e / d n
-    de_dc = np.cross(b_i, g)
-    de_dbi = np.cross(g, c)
+    de_dc = cross_rows(b_i, g)
+    de_dbi = cross_rows(g, c)
     # x^T d(R u)/d(delta) = x^T (-R [u]x) = (u x R^T x)^T
-    J_Ri = np.cross(u_i, de_dbi @ R_i)
-    J_Rj = np.cross(u_j, n_hat @ R_j)
+    J_Ri = cross_rows(u_i, de_dbi @ R_i)
+    J_Rj = cross_rows(u_j, n_hat @ R_j)
     return e, (J_Ri, -de_dc, J_Rj, de_dc)
 
 
@@ -162,11 +173,11 @@ def coplanarity_sigma(R_i, p_i, R_j, p_j, u_i, u_j, sigma_bearing):
     """
     b_i, b_j = u_i @ R_i.T, u_j @ R_j.T
     c = p_j - p_i
-    n = np.cross(c, b_i)
+    n = cross_rows(c, b_i)
     n_len = np.maximum(np.linalg.norm(n, axis=1), 1e-300)
     n_hat = n / n_len[:, None]
     e = np.einsum("ij,ij->i", b_j, n_hat)
-    d_i = np.cross((b_j - e[:, None] * n_hat) / n_len[:, None], c)
+    d_i = cross_rows((b_j - e[:, None] * n_hat) / n_len[:, None], c)
     d_i -= np.einsum("ij,ij->i", d_i, b_i)[:, None] * b_i
     d_j = n_hat - np.einsum("ij,ij->i", n_hat, b_j)[:, None] * b_j
     return sigma_bearing * np.sqrt(np.einsum("ij,ij->i", d_i, d_i)

@@ -5,6 +5,7 @@ import pytest
 
 from vgraph.datasets.synthetic import make_synthetic_log
 from vgraph.evaluate import evaluate
+from vgraph.factors import track_factors
 from vgraph.flow import log_flows
 from vgraph.graph import FixedLagEstimator, GraphParameters, SmootherEstimator
 from vgraph.graph.chords import attitude_chain, pair_chord
@@ -93,3 +94,13 @@ def test_causal_chords_start_once_a_baseline_has_passed():
     cut = FixedLagEstimator(lag_s=1.5, chord_lag_s=1.0).estimate(flows[:45], log.camera)
     assert all(a.alpha == b.alpha or (np.isnan(a.alpha) and np.isnan(b.alpha))
                for a, b in zip(est[:45], cut))
+
+
+def test_attitude_chain_composes_the_third_order_increments():
+    rng = np.random.default_rng(0)
+    w, t = rng.normal(size=(6, 3)), np.cumsum(rng.uniform(0.02, 0.04, 6))
+    R = attitude_chain(w, t)
+    for k in range(5):
+        theta, _, _ = track_factors.rotation_increment(w[k], w[k + 1], t[k + 1] - t[k])
+        np.testing.assert_allclose(R[k].T @ R[k + 1], gtsam.Rot3.Expmap(theta).matrix(),
+                                   atol=1e-14)

@@ -108,15 +108,16 @@ def test_noisy_rate_sigmas_cover_roll_and_yaw(flight, estimates):
 
 
 def test_noisy_wind_angle_sigmas_are_honest(flight, estimates):
-    """0.5 px noise: the smoother flags frames whose angles the data cannot support
-    (``no_parallax``, NaN angles; measured 343 of 601, none noise-free), and on the rest its
-    alpha, beta sigmas match the errors (RMS of error / sigma 0.5-2.5, measured 1.25, 1.54; the
-    3-sigma band covers >= 85% of frames, measured 98%, 95%) and its RMS beats J3's on J3's own
-    ok frames (measured 0.69, 1.24 vs 2.52, 1.83 deg)."""
+    """0.5 px noise: with the long-baseline chords the smoother gives alpha and beta on nearly
+    every frame, clutter-only stretches included (measured 597 of 601; the instantaneous graph
+    alone: 258), flags the rest ``no_parallax`` (NaN angles, rates kept), and its alpha, beta
+    sigmas match the errors (RMS of error / sigma 0.5-2.5, measured 1.22, 1.28; the 3-sigma band
+    covers >= 85% of frames, measured 98%, 98%) and its RMS beats J3's on J3's own ok frames
+    (measured 0.74, 0.83 deg over all frames vs 2.52, 1.83)."""
     _, _, truth = flight[0.5]
     j3, sm = estimates[0.5, "j3"], estimates[0.5, "smoother"]
     flagged = sm["status"] == "no_parallax"
-    assert 50 <= flagged.sum() <= 550
+    assert flagged.sum() <= 0.05 * len(flagged)
     assert np.all(np.isnan(sm["alpha_rad"][flagged])) and np.all(np.isfinite(sm["p_rad_s"]))
     assert np.all(estimates[0.0, "smoother"]["status"] == "ok")
     ok = sm["status"] == "ok"

@@ -149,3 +149,11 @@ def test_coplanarity_frame_factor_rejects_bad_input():
         tf.coplanarity_frame_factor(1, 2, 3, 4, u, u[:3], 1.0)
     with pytest.raises(ValueError, match="sigma"):
         tf.coplanarity_frame_factor(1, 2, 3, 4, u, u, 0.0)
+
+
+def test_cross_rows_is_the_cross_product():
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=(7, 3)), rng.normal(size=(7, 3))
+    np.testing.assert_allclose(tf.cross_rows(a, b), np.cross(a, b), rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(tf.cross_rows(a[0], b), np.cross(a[0], b), rtol=1e-15,
+                               atol=1e-15)

@@ -80,8 +80,8 @@ def manoeuvre_flows(camera, manoeuvre, n_frames, n_features, speed_m_s=100.0, fp
         ``manoeuvre(t_s) -> (omega_body (3,), alpha, beta)``: body rates, rad/s, and wind-axis
         angles, rad, at time ``t_s``.
     n_frames, n_features : int
-        Frames ``start .. start + n_frames - 1`` at ``k / fps`` s; features per frame
-        (``track_id`` 0..n_features-1, new points in every frame).
+        Frames ``start .. start + n_frames - 1`` at ``k / fps`` s; features per frame (new
+        points in every frame, each with its own ``track_id``).
     speed_m_s : float
         Airspeed, m/s.
     fps : float
@@ -138,7 +138,9 @@ def manoeuvre_flows(camera, manoeuvre, n_frames, n_features, speed_m_s=100.0, fp
         ang = rng.uniform(0, 2 * np.pi, n_features)
         mu_dot = mu_dot + bad * outlier_px / f / (2 * dt) * np.cos(ang)
         nu_dot = nu_dot + bad * outlier_px / f / (2 * dt) * np.sin(ang)
-        flows.append(FrameFlow(k, k * dt, np.arange(n_features), mu, nu, mu_dot, nu_dot))
+        # new points every frame, so new track ids: no track spans two frames
+        ids = (k - start) * n_features + np.arange(n_features)
+        flows.append(FrameFlow(k, k * dt, ids, mu, nu, mu_dot, nu_dot))
         om.append(omega)
         al.append(alpha)
         be.append(beta)

@@ -24,10 +24,11 @@ docs/tuning.md#factor-graph.
 """
 from .estimators import (ESTIMATORS, FixedLagEstimator, GraphEstimator, IncrementalEstimator,
                          SmootherEstimator)
-from .parameters import DEFAULT_VALLEY_SEARCH_DEG, MIN_PIXEL_NOISE_PX, GraphParameters
+from .parameters import (DEFAULT_CHORD_LAG_S, DEFAULT_VALLEY_SEARCH_DEG, MIN_PIXEL_NOISE_PX,
+                         GraphParameters)
 from .prepare import PreparedLog, prepare_log
 from .wind_angles import WindAngleStage
 
-__all__ = ["DEFAULT_VALLEY_SEARCH_DEG", "ESTIMATORS", "FixedLagEstimator", "GraphEstimator",
-           "GraphParameters", "IncrementalEstimator", "MIN_PIXEL_NOISE_PX", "PreparedLog",
-           "SmootherEstimator", "WindAngleStage", "prepare_log"]
+__all__ = ["DEFAULT_CHORD_LAG_S", "DEFAULT_VALLEY_SEARCH_DEG", "ESTIMATORS", "FixedLagEstimator",
+           "GraphEstimator", "GraphParameters", "IncrementalEstimator", "MIN_PIXEL_NOISE_PX",
+           "PreparedLog", "SmootherEstimator", "WindAngleStage", "prepare_log"]

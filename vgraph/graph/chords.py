@@ -49,10 +49,13 @@ def attitude_chain(omegas, t_s):
     -------
     array, shape (K, 3, 3)
     """
+    w = np.asarray(omegas, dtype=float)
+    dt = np.diff(np.asarray(t_s, dtype=float))[:, None]
+    # tf.rotation_increment of every step at once
+    theta = 0.5 * dt * (w[:-1] + w[1:]) + dt * dt / 12.0 * np.cross(w[:-1], w[1:])
     R = [np.eye(3)]
-    for k in range(len(t_s) - 1):
-        theta, _, _ = tf.rotation_increment(omegas[k], omegas[k + 1], t_s[k + 1] - t_s[k])
-        R.append(R[-1] @ gtsam.Rot3.Expmap(theta).matrix())
+    for th in theta:
+        R.append(R[-1] @ gtsam.Rot3.Expmap(th).matrix())
     return np.array(R)
 
 
@@ -179,7 +182,7 @@ def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
     Q = np.einsum("ab,mbc,cd->mad", R.T, attitude_chain(np.asarray(omegas, float), t), R)
     forward = R.T @ np.array([1.0, 0.0, 0.0]) if direction_mid is None else direction_mid
     mid = Q[(j - i) // 2] @ forward
-    n = np.cross(m_i, m_j @ Q[-1].T)
+    n = tf.cross_rows(m_i, m_j @ Q[-1].T)
     c0 = np.linalg.eigh(n.T @ n)[1][:, 0]
     c0 = c0 if c0 @ mid >= 0 else -c0
     c, cov, delta = pair_chord(m_i, m_j, Q[-1], c0, sigma_bearing, kernel, k)

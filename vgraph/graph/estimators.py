@@ -111,9 +111,9 @@ class TwoStageRun:
         """The chord factor of the pair ending at frame ``k`` (a list of at most one), from the
         rate backend's current estimates of frames ``k - lag .. k``: causal."""
         p, log = self.log.params, self.log
-        if p.chord_lag_s <= 0:
+        if log.chord_lag_s <= 0:
             return []
-        lag = max(1, int(round(p.chord_lag_s / log.dt_s[0])))
+        lag = max(1, int(round(log.chord_lag_s / log.dt_s[0])))
         i = k - lag
         if i < 0:
             return []
@@ -131,12 +131,12 @@ class TwoStageRun:
 
     def chords_ending(self, rates, sigma_flow):
         """``{j: [chord factors of the pairs (i, j)]}`` from stage one's ``rates`` (as
-        :meth:`rates_of` gives them), empty unless ``params.chord_lag_s`` > 0. Frames a chord
+        :meth:`rates_of` gives them), empty unless the log's ``chord_lag_s`` > 0. Frames a chord
         spans count as having wind-angle evidence."""
         p, log = self.log.params, self.log
-        if p.chord_lag_s <= 0:
+        if log.chord_lag_s <= 0:
             return {}
-        lag = max(1, int(round(p.chord_lag_s / log.dt_s[0])))
+        lag = max(1, int(round(log.chord_lag_s / log.dt_s[0])))
         sigma_bearing = sigma_flow * np.sqrt(2.0) * log.dt_s[0]  # rad: pixel noise / focal
         found = measure_chords(log.frames, log.R_body_paper, np.array([r[0] for r in rates]),
                                lag, sigma_bearing, p.robust_kernel, p.robust_threshold,
@@ -266,9 +266,8 @@ class FixedLagEstimator(GraphEstimator):
         if K > 1 and self.lag_s <= float(np.max(log.dt_s[1:])):
             raise ValueError(f"lag_s = {self.lag_s} s must exceed the largest interval between "
                              f"flows ({float(np.max(log.dt_s[1:])):.3g} s)")
-        p = log.params
-        if p.chord_lag_s > 0 and not p.chord_lag_s + float(np.max(log.dt_s)) < self.lag_s:
-            raise ValueError(f"chord_lag_s = {p.chord_lag_s} s needs a fixed-lag window longer "
+        if log.chord_lag_s > 0 and not log.chord_lag_s + float(np.max(log.dt_s)) < self.lag_s:
+            raise ValueError(f"chord_lag_s = {log.chord_lag_s} s needs a fixed-lag window longer "
                              f"than itself by a frame interval (lag_s = {self.lag_s} s)")
         run = TwoStageRun(log, self.backend(), self.backend())
         noise = CausalFlowNoise(log, self.noise_warmup_s)

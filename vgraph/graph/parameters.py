@@ -39,6 +39,10 @@ LM_COST_DECREASE_PER_DIM = 0.1
 VALLEY_SEARCH_MAX_SNR = 6.0
 #: ``valley_search_deg`` of the offline estimators when None (the fixed-lag smoother: 0).
 DEFAULT_VALLEY_SEARCH_DEG = 12.0
+#: ``chord_lag_s`` of the offline estimators when None, s: longer baselines see more parallax
+#: but add model error (speed taken constant, attitudes from the rates over the pair)
+#: (docs/tuning.md#long-baseline-chords).
+DEFAULT_CHORD_LAG_S = 1.5
 #: Extra iSAM2 updates on the first frame, which starts from the nominal guess.
 FIRST_FRAME_EXTRA_UPDATES = 5
 
@@ -113,10 +117,11 @@ class GraphParameters:
         Pitch offset of the valley search's starts, deg (0: off). Default None: 12 offline
         (:data:`DEFAULT_VALLEY_SEARCH_DEG`), 0 for the fixed-lag smoother.
         docs/tuning.md#graphparametersvalley_search_deg
-    chord_lag_s : float
+    chord_lag_s : float or None
         Baseline of the long-baseline chord factors in stage two, s (0: off, the instantaneous
-        graph alone); the fixed-lag window must be longer. Default 0 until measured across the
-        scenarios (:mod:`vgraph.graph.chords`).
+        graph alone; :mod:`vgraph.graph.chords`). Default None: :data:`DEFAULT_CHORD_LAG_S`
+        offline, 0 for the fixed-lag smoother, whose window must be longer than the chords
+        and whose time budget they do not yet fit. docs/tuning.md#long-baseline-chords
     """
 
     pixel_noise_px: float | None = None
@@ -140,7 +145,7 @@ class GraphParameters:
     min_parallax_snr: float = 4.0
     min_wind_features: int = 5
     valley_search_deg: float | None = None
-    chord_lag_s: float = 0.0
+    chord_lag_s: float | None = None
 
     def __post_init__(self):
         if self.pixel_noise_px is not None and not (np.isfinite(self.pixel_noise_px)
@@ -156,9 +161,10 @@ class GraphParameters:
         if self.valley_search_deg is not None and not 0 <= self.valley_search_deg < 45:
             raise ValueError(f"GraphParameters.valley_search_deg must be None or in [0, 45) "
                              f"deg, got {self.valley_search_deg!r}")
-        if not (np.isfinite(self.chord_lag_s) and self.chord_lag_s >= 0):
-            raise ValueError(f"GraphParameters.chord_lag_s must be non-negative and finite, "
-                             f"got {self.chord_lag_s!r}")
+        if self.chord_lag_s is not None and not (np.isfinite(self.chord_lag_s)
+                                                 and self.chord_lag_s >= 0):
+            raise ValueError(f"GraphParameters.chord_lag_s must be None or non-negative and "
+                             f"finite, got {self.chord_lag_s!r}")
         if not (self.max_wind_sigma_rad > 0):  # inf allowed: never no_parallax
             raise ValueError(f"GraphParameters.max_wind_sigma_rad must be positive, "
                              f"got {self.max_wind_sigma_rad!r}")

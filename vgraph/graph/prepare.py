@@ -10,7 +10,8 @@ from vgraph.flow import FrameFlow
 
 from .initial import solve_frame
 from .noise import estimated_flow_noise, pixels_per_flow
-from .parameters import DEFAULT_VALLEY_SEARCH_DEG, FALLBACK_PIXEL_NOISE_PX, GraphParameters
+from .parameters import (DEFAULT_CHORD_LAG_S, DEFAULT_VALLEY_SEARCH_DEG, FALLBACK_PIXEL_NOISE_PX,
+                         GraphParameters)
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,6 +64,8 @@ class PreparedLog:
     valley_search_deg : float
         ``params.valley_search_deg`` resolved for the mode, deg.
     params : GraphParameters
+    chord_lag_s : float
+        ``params.chord_lag_s`` resolved for the mode, s (0: no chords).
     """
 
     frames: tuple
@@ -72,6 +75,7 @@ class PreparedLog:
     sigma_flow: float
     valley_search_deg: float
     params: GraphParameters
+    chord_lag_s: float = 0.0
 
 
 def validate_flows(flows, camera):
@@ -125,4 +129,8 @@ def prepare_log(flows, camera, params, causal=False):
     search = params.valley_search_deg
     if search is None:
         search = 0.0 if causal else DEFAULT_VALLEY_SEARCH_DEG
-    return PreparedLog(tuple(frames), R, dt, focal, sigma_flow, float(search), params)
+    chord = params.chord_lag_s
+    if chord is None:
+        chord = 0.0 if causal else DEFAULT_CHORD_LAG_S
+    return PreparedLog(tuple(frames), R, dt, focal, sigma_flow, float(search), params,
+                       float(chord))
