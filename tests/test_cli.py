@@ -98,3 +98,18 @@ def test_track_writes_tracks_from_frames(tmp_path, capsys):
     x0 = dict(zip(tracks["track_id"][first], tracks["x_px"][first]))
     x3 = dict(zip(tracks["track_id"][last], tracks["x_px"][last]))
     assert np.median([x3[i] - x0[i] for i in common]) == pytest.approx(6.0, abs=0.2)
+
+
+def test_chord_lag_selects_the_long_baseline(synthetic_log_dir, capsys, tmp_path):
+    directory, _ = synthetic_log_dir(n_frames=40, n_points=120, noise_px=0.5)
+    outs = {}
+    for lag in ("0", "0.5"):
+        outs[lag] = tmp_path / f"chords_{lag}.csv"
+        code, _, err = _run(capsys, "estimate", directory, "--chord-lag", lag, "--out",
+                            outs[lag], "--quiet")
+        assert code == 0, err
+    a0, a1 = (flightlog.read_estimates(outs[k])["alpha_rad"] for k in ("0", "0.5"))
+    assert not np.array_equal(a0, a1, equal_nan=True)  # the option reaches the estimator
+    with pytest.raises(SystemExit):
+        main(["estimate", "x", "--chord-lag", "-1"])
+    assert "zero or positive" in capsys.readouterr().err

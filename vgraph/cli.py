@@ -54,6 +54,9 @@ def build_parser():
                    help="features used per frame (default: the estimator's documented default)")
     p.add_argument("--pixel-noise", type=_positive_float, default=None, metavar="PX",
                    help="assumed pixel noise std of the tracks, px (factor graph)")
+    p.add_argument("--chord-lag", type=_non_negative_float, default=None, metavar="SECONDS",
+                   help="baseline of the long-baseline chords, s (factor graph; 0: the "
+                        "instantaneous graph alone; default 1.5 offline, off in fixed-lag)")
     p.add_argument("--out", metavar="FILE", help="output CSV (default LOG/estimates.csv)")
     p.add_argument("--force", action="store_true",
                    help="overwrite --out even if it is not an estimates file")
@@ -112,6 +115,7 @@ def _cmd_estimate(args):
     log = read_log(args.log)
     estimates = estimate_log(log, method=args.method, mode=args.mode, lag_s=args.lag,
                              max_features=args.max_features, pixel_noise_px=args.pixel_noise,
+                             chord_lag_s=args.chord_lag,
                              progress=not args.quiet)
     write_estimates(out, estimates_to_columns(estimates))
     counts = Counter(e.status for e in estimates)

@@ -1,8 +1,8 @@
 """``vgraph demo``: the paper's Section V on the built-in ``paper`` scenario.
 
 Simulates the F-16 flight noise-free and with 0.5 px of uniform pixel noise, runs the paper's
-per-frame J1, J2, J3 and the J3 factor graph (offline smoother and causal fixed-lag smoother),
-prints Tables 1-3 beside the paper's numbers and writes the figures (Figs. 6, 8-14).
+per-frame J1, J2, J3 and the J3 factor graph (the offline smoother with its long-baseline
+chords, the same without them, and the causal fixed-lag smoother), prints Tables 1-3 beside the paper's numbers and writes the figures (Figs. 6, 8-14).
 """
 import sys
 import time
@@ -15,9 +15,11 @@ from vgraph.evaluate import QUANTITIES as EVALUATED
 from vgraph.evaluate import evaluate
 from vgraph.pipeline import run_estimators
 
-#: (label, method, mode) of every estimator the demo runs.
+#: (label, method, mode[, options]) of every estimator the demo runs.
 ESTIMATORS = (("J1", "j1", "frame"), ("J2", "j2", "frame"), ("J3", "j3", "frame"),
-              ("J3 smoother", "j3", "smoother"), ("J3 fixed-lag", "j3", "fixed-lag"))
+              ("J3 smoother", "j3", "smoother"),
+              ("J3 no chords", "j3", "smoother", {"chord_lag_s": 0.0}),
+              ("J3 fixed-lag", "j3", "fixed-lag"))
 
 QUANTITIES = tuple(EVALUATED)     # p, q, r, alpha, beta
 
@@ -114,7 +116,8 @@ def write_figures(out_dir, cases, city):
              figures.plot_air_data(truth, out / "fig10_airspeed_alpha_beta.png")]
     for case, (rate_fig, wind_fig) in zip(cases, (("fig11", "fig12"), ("fig13", "fig14"))):
         # Per-frame methods as in the paper, plus the smoother with its 3-sigma band.
-        shown = {k: v for k, v in case.estimates.items() if k in ("J1", "J2", "J3", "J3 smoother")}
+        shown = {k: v for k, v in case.estimates.items()
+                 if k in ("J1", "J2", "J3", "J3 no chords", "J3 smoother")}
         band = ("J3 smoother",)
         paths.append(figures.plot_rate_estimates(
             case.log.truth, shown, out / f"{rate_fig}_rates_{case.name}.png", sigma=band,

@@ -30,7 +30,7 @@ def make_estimator(mode, lag_s=1.0, **parameters):
 
 
 def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_features=None,
-                   pixel_noise_px=None, progress=False):
+                   pixel_noise_px=None, chord_lag_s=None, progress=False):
     """Estimate every frame of a list of :class:`~vgraph.flow.FrameFlow`.
 
     Parameters
@@ -47,6 +47,9 @@ def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_f
         Features used per frame; ``None`` for the estimator's default.
     pixel_noise_px : float, optional
         Assumed track noise std, px (factor graph only).
+    chord_lag_s : float, optional
+        Baseline of the long-baseline chords, s (factor graph only; 0: the instantaneous graph
+        alone; ``None``: the mode's default, :class:`vgraph.graph.GraphParameters`).
     progress : bool
         Progress bar on stderr.
 
@@ -63,7 +66,7 @@ def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_f
     if method != "j3":
         raise ValueError(f"method {method} is a per-frame solve; the factor graph is built on J3")
     estimator = make_estimator(mode, lag_s=lag_s, max_features=max_features,
-                               pixel_noise_px=pixel_noise_px)
+                               pixel_noise_px=pixel_noise_px, chord_lag_s=chord_lag_s)
     return estimator.estimate(flows, camera, progress=progress)
 
 
@@ -88,8 +91,9 @@ def run_estimators(log, estimators, progress=False, clock=time.process_time, nam
     Parameters
     ----------
     log : vgraph.datasets.flightlog.FlightLog
-    estimators : sequence of (label, method, mode)
-        ``method`` and ``mode`` as :func:`estimate_flows`.
+    estimators : sequence of (label, method, mode) or (label, method, mode, options)
+        ``method`` and ``mode`` as :func:`estimate_flows`; ``options``, a dict of its other
+        keyword arguments (e.g. ``{"chord_lag_s": 0.0}``).
     progress : bool
         A message per estimator (``[name] label``) and progress bars on stderr.
     clock : callable
@@ -106,11 +110,12 @@ def run_estimators(log, estimators, progress=False, clock=time.process_time, nam
 
     flows = log_flows(log)
     runs = {}
-    for label, method, mode in estimators:
+    for label, method, mode, *options in estimators:
         if progress:
             print(f"[{name}] {label}", file=sys.stderr, flush=True)
         start = clock()
-        est = estimate_flows(flows, log.camera, method=method, mode=mode, progress=progress)
+        est = estimate_flows(flows, log.camera, method=method, mode=mode, progress=progress,
+                             **(options[0] if options else {}))
         seconds = clock() - start
         runs[label] = EstimatorRun(estimates_to_columns(est), seconds)
     return runs
