@@ -7,7 +7,7 @@ from vgraph import demo
 def test_run_case_and_tables(synthetic_log):
     log = synthetic_log(n_frames=15, n_points=60, noise_px=0.5)
     case = demo.run_case("small", log)
-    assert set(case.estimates) == {label for label, _, _ in demo.ESTIMATORS}
+    assert set(case.estimates) == {label for label, *_ in demo.ESTIMATORS}
     for label, err in case.errors.items():
         assert err["p"]["n_used"] > 0 and np.isfinite(err["p"]["rms"]), label
         assert case.seconds[label] >= 0.0
