@@ -125,6 +125,17 @@ def position_kinematics_factor(key_pa, key_pb, key_Ra, key_Rb, key_ta, key_tb, k
                               partial(_position_error, dt, np.asarray(R_body_paper, float)))
 
 
+def _coplanarity_geometry(R_i, p_i, R_j, p_j, u_i, u_j):
+    """World rays ``b_i, b_j``, chord ``c``, unit plane normal ``n_hat`` and ``|n|`` of
+    ``n = c x b_i``, and the residual ``e = b_j . n_hat`` (see :func:`coplanarity_residual`)."""
+    b_i, b_j = u_i @ R_i.T, u_j @ R_j.T
+    c = p_j - p_i
+    n = cross_rows(c, b_i)
+    n_len = np.maximum(np.linalg.norm(n, axis=1), 1e-300)
+    n_hat = n / n_len[:, None]
+    return b_i, b_j, c, n_hat, n_len, np.einsum("ij,ij->i", b_j, n_hat)
+
+
 def coplanarity_residual(R_i, p_i, R_j, p_j, u_i, u_j, want_jacobians=False):
     """Out-of-plane component of each track's second ray (the epipolar constraint, normalised).
 
@@ -148,12 +159,7 @@ def coplanarity_residual(R_i, p_i, R_j, p_j, u_i, u_j, want_jacobians=False):
     jacobians : tuple of 4 arrays, shape (N, 3), or None
         With respect to ``R_i`` (right perturbation), ``p_i``, ``R_j``, ``p_j``.
     """
-    b_i, b_j = u_i @ R_i.T, u_j @ R_j.T
-    c = p_j - p_i
-    n = cross_rows(c, b_i)
-    n_len = np.maximum(np.linalg.norm(n, axis=1), 1e-300)
-    n_hat = n / n_len[:, None]
-    e = np.einsum("ij,ij->i", b_j, n_hat)
+    b_i, b_j, c, n_hat, n_len, e = _coplanarity_geometry(R_i, p_i, R_j, p_j, u_i, u_j)
     if not want_jacobians:
         return e, None
     g = (b_j - e[:, None] * n_hat) / n_len[:, None]  # d e / d n
@@ -171,12 +177,7 @@ def coplanarity_sigma(R_i, p_i, R_j, p_j, u_i, u_j, sigma_bearing):
     ``sigma_bearing`` (rad, e.g. pixel noise / focal length) on each ray, perpendicular to it;
     first order in both rays. Shape (N,).
     """
-    b_i, b_j = u_i @ R_i.T, u_j @ R_j.T
-    c = p_j - p_i
-    n = cross_rows(c, b_i)
-    n_len = np.maximum(np.linalg.norm(n, axis=1), 1e-300)
-    n_hat = n / n_len[:, None]
-    e = np.einsum("ij,ij->i", b_j, n_hat)
+    b_i, b_j, c, n_hat, n_len, e = _coplanarity_geometry(R_i, p_i, R_j, p_j, u_i, u_j)
     d_i = cross_rows((b_j - e[:, None] * n_hat) / n_len[:, None], c)
     d_i -= np.einsum("ij,ij->i", d_i, b_i)[:, None] * b_i
     d_j = n_hat - np.einsum("ij,ij->i", n_hat, b_j)[:, None] * b_j
