@@ -25,6 +25,7 @@ from tracked_flight import (CLUTTER, GROUND, SKY, say, simulate_tracked_flight, 
                             track_world_points)
 from vgraph.evaluate import QUANTITIES as EVALUATED
 from vgraph.evaluate import evaluate
+from vgraph.argtypes import number_type
 from vgraph.pipeline import run_estimators
 
 #: (label, method, mode) of the estimators compared.
@@ -228,30 +229,15 @@ def format_tracking_report(report):
 # Command line
 
 
-def positive(kind):
-    """An argparse ``type`` accepting a positive number of ``kind`` (int or float)."""
-    word = "number" if kind is float else "whole number"
-
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a {word}: {text!r}") from None
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
-        return value
-    return parse
-
-
 def build_parser():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="paper",
                     help="shipped scenario name or YAML file (default: paper)")
     ap.add_argument("--out", default="tracking_out",
                     help="log directory to write frames and tracks into (default: tracking_out)")
-    ap.add_argument("--max-features", type=positive(int), default=300,
+    ap.add_argument("--max-features", type=number_type(int), default=300,
                     help="live tracks the tracker aims for per frame (default: 300)")
-    ap.add_argument("--seconds", type=positive(float), default=None,
+    ap.add_argument("--seconds", type=number_type(float), default=None,
                     help="use only the first SECONDS of the flight (default: all of it)")
     return ap
 

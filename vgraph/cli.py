@@ -3,6 +3,7 @@ import argparse
 import sys
 from collections import Counter
 
+from vgraph.argtypes import number_type
 from vgraph.datasets.observe import NOISE_KINDS
 from vgraph.frame import METHODS
 from vgraph.pipeline import MODES
@@ -10,22 +11,6 @@ from vgraph.pipeline import MODES
 
 class UserError(Exception):
     """A mistake in the command line or its inputs: printed as one line, no traceback."""
-
-
-def number_type(kind=float, allow_zero=False):
-    """An argparse ``type`` accepting a positive (or, with ``allow_zero``, non-negative) number."""
-    word = "number" if kind is float else "whole number"
-
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a {word}: {text!r}") from None
-        if not (value >= 0 if allow_zero else value > 0):
-            raise argparse.ArgumentTypeError(
-                f"must be {'zero or positive' if allow_zero else 'positive'}: {text!r}")
-        return value
-    return parse
 
 
 _positive_float = number_type(float)
