@@ -24,6 +24,7 @@ import numpy as np
 from gtsam.symbol_shorthand import A
 
 from vgraph.factors import track_factors as tf
+from vgraph.factors.gtsam_factors import robust_weights
 
 #: Each observation enters two pairs: the chord covariance is scaled by this.
 REUSE_INFLATION = 2.0
@@ -97,8 +98,6 @@ def pair_chord(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
     delta : array, shape (3,)
         The rotation correction, ``Q Exp(delta)``, rad.
     """
-    from vgraph.factors.gtsam_factors import robust_weights
-
     I3, zero = np.eye(3), np.zeros(3)
     delta, c = np.zeros(3), c0 / np.linalg.norm(c0)
     H, sig = None, None
