@@ -196,24 +196,6 @@ def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
                  w[:, None, None] * (Q @ R.T))
 
 
-def measure_chords(frames, R_body_paper, omegas, lag_frames, sigma_bearing, kernel, k,
-                   directions=None):
-    """:func:`measure_chord` of every pair of frames ``lag_frames`` apart that has one.
-
-    ``omegas`` (K, 3): stage one's body rates of every frame; ``directions``: its translation
-    directions (None for a frame without features), for the chords' signs.
-    """
-    out = []
-    for i in range(len(frames) - lag_frames):
-        j = i + lag_frames
-        mid = directions[(i + j) // 2] if directions is not None else None
-        chord = measure_chord(frames, R_body_paper, omegas[i:j + 1], i, j, sigma_bearing,
-                              kernel, k, mid)
-        if chord is not None:
-            out.append(chord)
-    return out
-
-
 def _chord_error(chord, this, values, H):
     keys = this.keys()
     ab = np.array([values.atVector(key) for key in keys])  # (n, 2)

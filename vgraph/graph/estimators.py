@@ -20,7 +20,7 @@ from tqdm import tqdm
 from vgraph.results import FrameEstimate, Status
 
 from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
-from .chords import chord_factor, measure_chord, measure_chords
+from .chords import chord_factor, measure_chord
 from .noise import CausalFlowNoise
 from .parameters import NOISE_WARMUP_S, GraphParameters
 from .prepare import prepare_log
@@ -107,45 +107,47 @@ class TwoStageRun:
             graph.add(factor)
         self.angle_backend.add(graph, values, keys, self.log.frames[k].t_s)
 
-    def chord_ending_at(self, k, sigma_flow):
-        """The chord factor of the pair ending at frame ``k`` (a list of at most one), from the
-        rate backend's current estimates of frames ``k - lag .. k``: causal."""
-        p, log = self.log.params, self.log
-        if log.chord_lag_s <= 0:
+    def chord_lag_frames(self):
+        """Frames between a chord's two ends (0: no chords)."""
+        lag_s = self.log.chord_lag_s
+        return max(1, int(round(lag_s / self.log.dt_s[0]))) if lag_s > 0 else 0
+
+    def chord_factors(self, i, j, omegas, t_mid, sigma_flow):
+        """The chord factor of frames ``i`` and ``j`` (a list of at most one), from the body
+        rates ``omegas`` of frames ``i .. j`` and stage one's direction ``t_mid`` at the middle
+        frame (None: the body x axis). The frames it spans count as having wind-angle evidence."""
+        log, p = self.log, self.log.params
+        sigma_bearing = sigma_flow * np.sqrt(2.0) * log.dt_s[0]  # rad: pixel noise / focal
+        chord = measure_chord(log.frames, log.R_body_paper, omegas, i, j, sigma_bearing,
+                              p.robust_kernel, p.robust_threshold, t_mid)
+        if chord is None:
             return []
-        lag = max(1, int(round(log.chord_lag_s / log.dt_s[0])))
+        self.angles.parallax.update(range(i, j + 1))
+        return [chord_factor(chord)]
+
+    def chord_ending_at(self, k, sigma_flow):
+        """The chord factors of the pair ending at frame ``k``, from the rate backend's current
+        estimates of frames ``k - lag .. k``: causal."""
+        lag = self.chord_lag_frames()
         i = k - lag
-        if i < 0:
+        if lag == 0 or i < 0:
             return []
         est = self.rate_backend.estimate()
         omegas = np.array([est.atVector(W(m)) for m in range(i, k + 1)])
         mid = (i + k) // 2
-        t_mid = est.atUnit3(T(mid)).point3() if log.frames[mid].ok else None
-        chord = measure_chord(log.frames, log.R_body_paper, omegas, i, k,
-                              sigma_flow * np.sqrt(2.0) * log.dt_s[0], p.robust_kernel,
-                              p.robust_threshold, t_mid)
-        if chord is None:
-            return []
-        self.angles.parallax.update(range(i, k + 1))
-        return [chord_factor(chord)]
+        t_mid = est.atUnit3(T(mid)).point3() if self.log.frames[mid].ok else None
+        return self.chord_factors(i, k, omegas, t_mid, sigma_flow)
 
     def chords_ending(self, rates, sigma_flow):
-        """``{j: [chord factors of the pairs (i, j)]}`` from stage one's ``rates`` (as
-        :meth:`rates_of` gives them), empty unless the log's ``chord_lag_s`` > 0. Frames a chord
-        spans count as having wind-angle evidence."""
-        p, log = self.log.params, self.log
-        if log.chord_lag_s <= 0:
+        """``{j: chord factors of the pair (j - lag, j)}`` from stage one's ``rates`` (as
+        :meth:`rates_of` gives them), empty without chords."""
+        lag = self.chord_lag_frames()
+        if lag == 0:
             return {}
-        lag = max(1, int(round(log.chord_lag_s / log.dt_s[0])))
-        sigma_bearing = sigma_flow * np.sqrt(2.0) * log.dt_s[0]  # rad: pixel noise / focal
-        found = measure_chords(log.frames, log.R_body_paper, np.array([r[0] for r in rates]),
-                               lag, sigma_bearing, p.robust_kernel, p.robust_threshold,
-                               directions=[r[1] for r in rates])
-        out = {}
-        for chord in found:
-            out.setdefault(chord.j, []).append(chord_factor(chord))
-            self.angles.parallax.update(range(chord.i, chord.j + 1))
-        return out
+        omegas = np.array([r[0] for r in rates])
+        return {j: self.chord_factors(j - lag, j, omegas[j - lag:j + 1],
+                                      rates[(2 * j - lag) // 2][1], sigma_flow)
+                for j in range(lag, len(rates))}
 
     def report(self, k, omega_body, rate_cov):
         """Frame ``k``'s FrameEstimate from the angle backend's current estimate."""
