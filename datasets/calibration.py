@@ -7,21 +7,25 @@ OpenCV (``cv2.FileStorage``, YAML or XML)
     ``camera_matrix`` (3 x 3) and ``distortion_coefficients`` (OpenCV order ``k1 k2 p1 p2
     [k3 ...]``), as ``!!opencv-matrix`` / ``type_id="opencv-matrix"`` nodes or as plain
     ``{rows, cols, data}`` mappings (ROS ``camera_info`` YAML, whose ``distortion_model`` must
-    then be ``plumb_bob`` or ``rational_polynomial`` with zero extra terms). OpenCV's YAML
-    header (``%YAML:1.0`` or ``%YAML 1.2`` and ``---``) is accepted. No mount.
+    then be ``plumb_bob`` or ``rational_polynomial`` with zero extra terms). A fisheye
+    calibration (``cv2.fisheye.calibrate``: the calibration sample's ``fisheye_model: 1``, or a
+    ``distortion_model`` of ``equidistant`` / ``fisheye``) holds ``k1 k2 k3 k4`` and is read as
+    an ``equidistant`` lens. OpenCV's YAML header (``%YAML:1.0`` or ``%YAML 1.2`` and ``---``) is
+    accepted. No mount.
 Kalibr camchain (``camchain.yaml`` / ``camchain-imucam.yaml``)
     ``cam0:`` (or the ``camera`` asked for) with ``camera_model: pinhole``, ``intrinsics: [fu,
-    fv, pu, pv]``, ``distortion_model: radtan`` (or ``none``), ``distortion_coeffs: [k1, k2,
-    r1, r2]``, ``resolution: [width, height]`` and optional ``T_cam_imu`` (4 x 4, maps IMU
+    fv, pu, pv]``, ``distortion_model: radtan`` (``distortion_coeffs: [k1, k2, r1, r2]``),
+    ``equidistant`` (``[k1, k2, k3, k4]``, an ``equidistant`` lens) or ``none``,
+    ``resolution: [width, height]`` and optional ``T_cam_imu`` (4 x 4, maps IMU
     coordinates to camera coordinates). The mount is ``R_body_camera = R_cam_imu^T``: the
     IMU's axes are taken as the body's (x nose, y right wing, z down, as a flight controller's
     IMU), and the lever arm is ignored (the flow model puts the camera at the centre of gravity).
 vgraph's own ``camera.yaml``
     :func:`vgraph.datasets.camera_yaml.read_camera`; it gives the mount.
 
-Fisheye (Kalibr ``equidistant``, OpenCV ``cv2.fisheye``), omnidirectional and other models are
-refused with a message saying so: the log's camera model holds the pinhole model with OpenCV's
-radial-tangential distortion only. Every problem raises one
+Omnidirectional (Kalibr ``omni``, ``ds``, ``eucm``), field-of-view and other models are refused
+with a message saying so: the log's camera holds the pinhole model with OpenCV's
+radial-tangential distortion or the equidistant fisheye model. Every problem raises one
 :class:`~vgraph.datasets.csv_tables.LogFormatError` naming the file (and the line or key).
 """
 import math
@@ -206,12 +210,23 @@ def _distortion5(path, k, key):
     return np.concatenate([k, np.zeros(5)])[:5]
 
 
-def _camera(path, width, height, K_or_f, dist):
+def _camera(path, width, height, K_or_f, dist, lens="pinhole-radtan"):
     fx, fy, cx, cy = K_or_f
     if fx <= 0 or fy <= 0:
         _fail(path, f"focal lengths must be positive, got fx={fx}, fy={fy}")
     return CameraModel(width=width, height=height, fx=float(fx), fy=float(fy), cx=float(cx),
-                       cy=float(cy), distortion=dist)
+                       cy=float(cy), distortion=dist, lens=lens)
+
+
+def _is_opencv_fisheye(path, data, model):
+    """Whether an OpenCV file holds a ``cv2.fisheye`` calibration: ``fisheye_model`` nonzero
+    (OpenCV's calibration sample) or a fisheye ``distortion_model`` name."""
+    flag = data.get("fisheye_model", 0)
+    if isinstance(flag, list) and len(flag) == 1:
+        flag = flag[0]
+    if isinstance(flag, bool) or not isinstance(flag, (int, float)) or flag not in (0, 1):
+        _fail(path, f"fisheye_model must be 0 or 1, got {flag!r}")
+    return bool(flag) or model in _FISHEYE
 
 
 def _from_opencv(path, data):
@@ -220,22 +235,25 @@ def _from_opencv(path, data):
             _fail(path, f"missing key {key!r} (an OpenCV calibration file has camera_matrix, "
                         "distortion_coefficients, image_width, image_height)")
     model = str(data.get("distortion_model", "plumb_bob")).strip().lower()
-    if model in _FISHEYE:
-        _fail(path, f"distortion_model {model!r}: fisheye lenses are not supported yet (the "
-                    "log's camera holds pinhole radial-tangential distortion only)")
-    if model not in _RADTAN:
-        _fail(path, f"distortion_model {model!r} is not supported (only plumb_bob, OpenCV's "
-                    "k1 k2 p1 p2 k3)")
+    fisheye = _is_opencv_fisheye(path, data, model)
+    if not fisheye and model not in _RADTAN:
+        _fail(path, f"distortion_model {model!r} is not supported (plumb_bob, OpenCV's "
+                    "k1 k2 p1 p2 k3, or equidistant, cv2.fisheye's k1 k2 k3 k4)")
     K = _numbers(path, data["camera_matrix"], "camera_matrix", (9,)).reshape(3, 3)
     if K[0, 1] != 0 or np.any(K[2] != (0.0, 0.0, 1.0)) or K[1, 0] != 0:
         _fail(path, f"camera_matrix must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got "
                     f"{K.tolist()}")
-    dist = _numbers(path, data["distortion_coefficients"], "distortion_coefficients",
-                    (0, 4, 5, 8, 12, 14))
     w, h = _size(path, _numbers(path, data["image_width"], "image_width", (1,))[0],
                  _numbers(path, data["image_height"], "image_height", (1,))[0], "image size")
-    return _camera(path, w, h, (K[0, 0], K[1, 1], K[0, 2], K[1, 2]),
-                   _distortion5(path, dist, "distortion_coefficients"))
+    f = (K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+    if fisheye:
+        # cv2.fisheye's k1 k2 k3 k4; a skew term (K[0, 1]) was refused above.
+        dist = _numbers(path, data["distortion_coefficients"], "distortion_coefficients of a "
+                        "fisheye (equidistant) calibration", (4,))
+        return _camera(path, w, h, f, dist, lens="equidistant")
+    dist = _numbers(path, data["distortion_coefficients"], "distortion_coefficients",
+                    (0, 4, 5, 8, 12, 14))
+    return _camera(path, w, h, f, _distortion5(path, dist, "distortion_coefficients"))
 
 
 def _from_kalibr(path, data, camera):
@@ -256,20 +274,19 @@ def _from_kalibr(path, data, camera):
     if model != "pinhole":
         _fail(where, f"camera_model {model!r} is not supported (only pinhole)")
     dist_model = str(cam.get("distortion_model", "none")).strip().lower()
-    if dist_model in _FISHEYE:
-        _fail(where, f"distortion_model {dist_model!r}: fisheye (equidistant) lenses are not "
-                     "supported yet (the log's camera holds pinhole radial-tangential "
-                     "distortion only)")
-    if dist_model not in ("radtan", "none"):
-        _fail(where, f"distortion_model {dist_model!r} is not supported (only radtan, "
-                     "OpenCV's k1 k2 p1 p2, or none)")
+    if dist_model not in ("radtan", "equidistant", "none"):
+        _fail(where, f"distortion_model {dist_model!r} is not supported (radtan, OpenCV's "
+                     "k1 k2 p1 p2; equidistant, cv2.fisheye's k1 k2 k3 k4; or none)")
     f = _numbers(where, need("intrinsics"), "intrinsics", (4,))
     if dist_model == "none":
         k = np.zeros(4)
     else:
         k = _numbers(where, need("distortion_coeffs"), "distortion_coeffs", (4,))
     w, h = _size(where, *_numbers(where, need("resolution"), "resolution", (2,)), "resolution")
-    cam_model = _camera(where, w, h, f, _distortion5(where, k, "distortion_coeffs"))
+    if dist_model == "equidistant":
+        cam_model = _camera(where, w, h, f, k, lens="equidistant")
+    else:
+        cam_model = _camera(where, w, h, f, _distortion5(where, k, "distortion_coeffs"))
     if "T_cam_imu" not in cam:
         return cam_model, False
     T = cam["T_cam_imu"]

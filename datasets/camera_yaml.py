@@ -1,8 +1,11 @@
 """``camera.yaml``, the camera of a log: reading, checking and writing a :class:`CameraModel`.
 
 Keys: ``width``, ``height`` (pixels); ``fx``, ``fy``, ``cx``, ``cy`` (pixels); optional
-``distortion`` (OpenCV order ``k1 k2 p1 p2 k3``); ``R_body_camera`` (3x3 list of rows whose columns
-are the camera's OpenCV x, y, z axes in body axes); optional ``trim_speed_m_s``. Errors are
+``lens`` (``pinhole-radtan``, the default, or ``equidistant``: :data:`LENS_MODELS`); optional
+``distortion`` (``pinhole-radtan``: OpenCV order ``k1 k2 p1 p2 k3``; ``equidistant``: ``k1 k2 k3
+k4``); ``R_body_camera`` (3x3 list of rows whose columns are the camera's OpenCV x, y, z axes in
+body axes); optional ``trim_speed_m_s``. ``lens`` is written only for a lens other than the
+default, so a pinhole camera's file is what it was before lenses had names. Errors are
 :class:`~vgraph.datasets.csv_tables.LogFormatError` naming the file and the key's line.
 """
 import math
@@ -13,7 +16,7 @@ import re
 import numpy as np
 import yaml
 
-from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.camera import DEFAULT_LENS, LENS_MODELS, CameraModel
 from vgraph.datasets.csv_tables import LogFormatError, location, read_text, replace_file
 from vgraph.factors import frames
 
@@ -22,6 +25,8 @@ CAMERA_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "distortion", "R_body_
                "trim_speed_m_s")
 #: Keys ``camera.yaml`` must have (the others default to no distortion and no trim speed).
 CAMERA_REQUIRED_KEYS = tuple(k for k in CAMERA_KEYS if k not in ("distortion", "trim_speed_m_s"))
+#: Optional key naming the lens model (absent: ``pinhole-radtan``); written after ``cy``.
+LENS_KEY = "lens"
 
 
 class _StrictLoader(yaml.SafeLoader):
@@ -123,7 +128,8 @@ def read_camera(path):
     ------
     LogFormatError
         Missing file, YAML syntax error, duplicate key or not a mapping, missing/unknown keys, non-numeric or
-        non-finite values, non-positive size or focal length, distortion not of length 5,
+        non-finite values, non-positive size or focal length, an unknown lens model,
+        distortion not of the lens's length (5 or 4),
         ``R_body_camera`` not a 3x3 rotation, non-positive trim speed.
     """
     path = os.fspath(path)
@@ -138,8 +144,8 @@ def read_camera(path):
         raise LogFormatError(f"{location(path, key_line.get(key, 1))}: {problem}")
 
     for key in data:
-        if key not in CAMERA_KEYS:
-            fail(key, f"unknown key {key!r} (known: {', '.join(CAMERA_KEYS)})")
+        if key not in CAMERA_KEYS and key != LENS_KEY:
+            fail(key, f"unknown key {key!r} (known: {', '.join(CAMERA_KEYS)}, {LENS_KEY})")
     for key in CAMERA_REQUIRED_KEYS:
         if key not in data:
             fail(None, f"missing key {key!r}")
@@ -161,11 +167,16 @@ def read_camera(path):
     fx, fy = number("fx", positive=True), number("fy", positive=True)
     cx, cy = number("cx"), number("cy")
 
+    lens = data.get(LENS_KEY, DEFAULT_LENS)
+    if not isinstance(lens, str) or lens not in LENS_MODELS:
+        fail(LENS_KEY, f"lens must be one of {', '.join(LENS_MODELS)}, got {lens!r}")
+    n_dist = LENS_MODELS[lens]
     dist = data.get("distortion")
     if dist is None:
-        dist = [0.0] * 5
-    if not isinstance(dist, list) or len(dist) != 5:
-        fail("distortion", f"distortion must be a list of 5 numbers (k1 k2 p1 p2 k3), "
+        dist = [0.0] * n_dist
+    if not isinstance(dist, list) or len(dist) != n_dist:
+        what = "(k1 k2 p1 p2 k3)" if n_dist == 5 else "(k1 k2 k3 k4) for an equidistant lens"
+        fail("distortion", f"distortion must be a list of {n_dist} numbers {what}, "
                            f"got {dist!r}")
     if not all(_is_number(d) and math.isfinite(d) for d in dist):
         fail("distortion", f"distortion must hold finite numbers, got {dist!r}")
@@ -188,7 +199,7 @@ def read_camera(path):
         trim = number("trim_speed_m_s", positive=True)
     return CameraModel(width=width, height=height, fx=fx, fy=fy, cx=cx, cy=cy,
                        R_body_camera=R, distortion=np.array(dist, dtype=float),
-                       trim_speed_m_s=trim)
+                       trim_speed_m_s=trim, lens=lens)
 
 
 def camera_to_dict(camera):
@@ -197,6 +208,10 @@ def camera_to_dict(camera):
         "width": int(camera.width), "height": int(camera.height),
         "fx": float(camera.fx), "fy": float(camera.fy),
         "cx": float(camera.cx), "cy": float(camera.cy),
+    }
+    if camera.lens != DEFAULT_LENS:
+        d[LENS_KEY] = camera.lens
+    d |= {
         "distortion": [float(x) for x in np.asarray(camera.distortion, dtype=float).ravel()],
         "R_body_camera": [[float(x) for x in row]
                           for row in np.asarray(camera.R_body_camera, dtype=float)],

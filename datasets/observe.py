@@ -181,13 +181,19 @@ def visible_points(city, position_ned, R_ned_body, camera):
     idx = np.flatnonzero(front)
     zi = z[idx]
     xn, yn = pc[idx, 0] / zi, pc[idx, 1] / zi
-    # Undistorted bounds first (cheap), with a margin of half the image each side for a lens
-    # (so a lens may pull in points from up to twice the ideal field); then the exact test.
-    pad = 0.5 if camera.has_distortion else 0.0
-    u, v = camera.fx * xn + camera.cx, camera.fy * yn + camera.cy
-    w, h = camera.width, camera.height
-    ok = ((u >= -0.5 - pad * w) & (u <= w - 0.5 + pad * w)
-          & (v >= -0.5 - pad * h) & (v <= h - 0.5 + pad * h))
+    if camera.is_fisheye:
+        # A fisheye images far beyond its focal length's pinhole box: bound the ray's angle
+        # instead, by the image border's, 2 deg wider; then the exact test.
+        ok = np.arctan(np.hypot(xn, yn)) <= camera.image_ray_angle_rad() + np.deg2rad(2.0)
+    else:
+        # Undistorted bounds first (cheap), with a margin of half the image each side for a
+        # lens (so a lens may pull in points from up to twice the ideal field); then the
+        # exact test.
+        pad = 0.5 if camera.has_distortion else 0.0
+        u, v = camera.fx * xn + camera.cx, camera.fy * yn + camera.cy
+        w, h = camera.width, camera.height
+        ok = ((u >= -0.5 - pad * w) & (u <= w - 0.5 + pad * w)
+              & (v >= -0.5 - pad * h) & (v <= h - 0.5 + pad * h))
     idx = idx[ok]
     face = city.point_face[idx]
     # Facing test: the face's outward normal must point toward the camera. Ground points face up.

@@ -2,9 +2,10 @@
 
 The world is the one of :mod:`vgraph.datasets.city`: flat ground at ``down = 0`` (NED),
 axis-aligned box buildings standing on it, and sky beyond. Every pixel's ray is computed once per
-camera from the camera model (intrinsics, OpenCV lens distortion via ``cv2.undistortPoints``,
-mount ``R_body_camera``), so the images show the world exactly as :meth:`CameraModel.project`
-maps it: a world point seen at pixel ``(x, y)`` projects to ``(x, y)``.
+camera from the camera model (intrinsics, lens: OpenCV's radial-tangential distortion or an
+equidistant fisheye, :meth:`CameraModel.normalise`; mount ``R_body_camera``), so the images
+show the world exactly as :meth:`CameraModel.project` maps it: a world point seen at pixel
+``(x, y)`` projects to ``(x, y)``.
 
 Per frame, rays are rotated into NED and intersected with the ground plane and the boxes (slab
 test); the nearest hit wins, so occlusion is exact. Boxes are culled per 16 x 16-pixel tile: a box
@@ -136,6 +137,11 @@ class CityRenderer:
         xs, ys = np.minimum(xs, xs[W - 1]), np.minimum(ys, ys[H - 1])
         X, Y = np.meshgrid(xs, ys)
         xn, yn = cam.normalise(np.column_stack([X.ravel(), Y.ravel()]))
+        if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(yn))):
+            # A fisheye's rays beyond 90 deg have no z = 1 form, which the casting needs.
+            raise ValueError(f"the camera ({cam.lens}) has pixels whose rays lie 90 deg or "
+                             "more from the optical axis; the renderer needs every ray in "
+                             "front of the camera (narrow the field of view)")
         # Tile-major layout: (tiles, pixels per tile).
         def tiles(a):
             return (a.reshape(nty, _TILE_PX, ntx, _TILE_PX).transpose(0, 2, 1, 3)

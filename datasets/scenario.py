@@ -13,6 +13,8 @@ A scenario is a YAML file (the shipped ones live in ``datasets/scenarios/``)::
              R_body_camera: [[0, 0, 1], [1, 0, 0], [0, 1, 0]], distortion: [0, 0, 0, 0, 0]}
     # or, instead of R_body_camera, the camera turned away from the nose, deg:
     #   mount: {pitch_down_deg: 30, yaw_right_deg: 0, roll_deg: 0}
+    # a fisheye: lens: equidistant, distortion: [k1, k2, k3, k4] (hfov_deg of the ideal
+    # equidistant lens, width_px / 2 = f hfov / 2; every image corner within 85 deg of the axis)
     environment: {seed: 0, city: {...}, ground: {...}, clutter: {...}}
 
 Each manoeuvre segment holds one pitch target (``q_deg_s`` body pitch rate, ``theta_deg`` pitch
@@ -27,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vgraph.datasets.camera import CameraModel
+from vgraph.datasets.camera import DEFAULT_LENS, LENS_MODELS, CameraModel
 from vgraph.datasets.camera_yaml import load_yaml
 from vgraph.datasets.csv_tables import LogFormatError, read_text
 from vgraph.factors import frames
@@ -321,9 +323,14 @@ def _read_mount(rd, mount, key):
                         yaw_right_rad=angles["yaw_right_deg"], roll_rad=angles["roll_deg"])
 
 
+#: Largest angle from the optical axis of a simulated camera's image corners, deg: the
+#: simulator and the renderer work with normalised coordinates ``x / z``, which end at 90 deg.
+MAX_SIMULATED_RAY_ANGLE_DEG = 85.0
+
+
 def _read_camera(rd, cam, airspeed, key="camera"):
     allowed = ("width_px", "height_px", "hfov_deg", "fps", "R_body_camera", "mount",
-               "distortion")
+               "distortion", "lens")
     cam = rd.mapping(cam if cam is not None else {}, key, allowed)
     width = rd.integer(cam.get("width_px", 640), f"{key}.width_px", lo=2, hi=10_000)
     height = rd.integer(cam.get("height_px", 480), f"{key}.height_px", lo=2, hi=10_000)
@@ -345,14 +352,27 @@ def _read_camera(rd, cam, airspeed, key="camera"):
                     "(columns: OpenCV camera x, y, z in body axes)")
     # Re-orthonormalise so that rounded YAML entries give an exact rotation.
     R = frames.nearest_rotation(R)
+    lens = cam.get("lens", DEFAULT_LENS)
+    if not isinstance(lens, str) or lens not in LENS_MODELS:
+        rd.fail(f"{key}.lens", f"must be one of {', '.join(LENS_MODELS)}, got {lens!r}")
+    n_dist = LENS_MODELS[lens]
+    want = f"must be {n_dist} numbers " + ("k1 k2 p1 p2 k3" if n_dist == 5 else
+                                          "k1 k2 k3 k4 (an equidistant lens)")
     try:
-        dist = np.array(cam.get("distortion", [0.0] * 5), dtype=float)
+        dist = np.array(cam.get("distortion", [0.0] * n_dist), dtype=float)
     except (TypeError, ValueError):
-        rd.fail(f"{key}.distortion", "must be 5 numbers k1 k2 p1 p2 k3")
-    if dist.shape != (5,) or not np.all(np.isfinite(dist)):
-        rd.fail(f"{key}.distortion", "must be 5 numbers k1 k2 p1 p2 k3")
+        rd.fail(f"{key}.distortion", want)
+    if dist.shape != (n_dist,) or not np.all(np.isfinite(dist)):
+        rd.fail(f"{key}.distortion", want)
     camera = CameraModel.from_fov(width=width, height=height, hfov_rad=np.deg2rad(hfov),
-                                  R_body_camera=R, distortion=dist, trim_speed_m_s=airspeed)
+                                  R_body_camera=R, distortion=dist, trim_speed_m_s=airspeed,
+                                  lens=lens)
+    if lens != DEFAULT_LENS:
+        corner = np.rad2deg(camera.image_ray_angle_rad())
+        if not corner <= MAX_SIMULATED_RAY_ANGLE_DEG:
+            rd.fail(f"{key}.hfov_deg", f"the image corners are {corner:.1f} deg from the "
+                    f"optical axis; a simulated camera must see within "
+                    f"{MAX_SIMULATED_RAY_ANGLE_DEG:g} deg (narrow hfov_deg or the image)")
     return camera, fps
 
 
@@ -363,7 +383,7 @@ def camera_from_dict(cam, source, trim_speed_m_s=None, key="camera"):
     ----------
     cam : dict or None
         ``width_px``, ``height_px``, ``hfov_deg``, ``fps``, ``R_body_camera`` or ``mount``
-        (``pitch_down_deg``, ``yaw_right_deg``, ``roll_deg``), ``distortion``.
+        (``pitch_down_deg``, ``yaw_right_deg``, ``roll_deg``), ``lens``, ``distortion``.
     source : str
         The file, for messages.
     trim_speed_m_s : float, optional

@@ -123,9 +123,10 @@ def test_vgraph_camera_yaml_is_read_with_its_mount(tmp_path):
     np.testing.assert_array_equal(cal.camera.R_body_camera, MOUNTS["right"])
 
 
-def test_fisheye_is_refused_clearly(tmp_path):
-    with pytest.raises(LogFormatError, match=r"kal\.yaml: cam0: .*'equidistant'.*not supported"):
-        read_calibration(write_kalibr(tmp_path / "kal.yaml", model="equidistant"))
+def test_other_lens_models_are_refused_clearly(tmp_path):
+    # Fisheye (equidistant) files are read: tests/test_fisheye.py.
+    with pytest.raises(LogFormatError, match=r"kal\.yaml: cam0: .*'fov'.*not supported"):
+        read_calibration(write_kalibr(tmp_path / "kal.yaml", model="fov"))
 
 
 @pytest.mark.parametrize("text, problem", [
