@@ -7,12 +7,29 @@ optional ``sensor.yaml`` with the IMU's own ``T_BS``). Its ``sensor.yaml`` files
 OpenCV's ``%YAML:1.0`` directive, which PyYAML rejects; that line (and a ``---`` after it) is
 skipped before parsing.
 
+Cameras: ``camera_model: pinhole`` with ``distortion_model: radial-tangential`` (EuRoC) or
+``equidistant`` (TUM-VI's fisheye, ``k1 k2 k3 k4``; its pixels more than 90 deg off the axis have
+no normalised coordinates and their tracks are left out of the flow).
+
+Ground truth, where the recording has it: ``mav0/state_groundtruth_estimate0/data.csv``
+(``#timestamp, p_RS_R_x [m], ..., q_RS_w [], ..., v_RS_R_x [m s^-1], ..., b_w_RS_S_x [rad s^-1],
+...``: the IMU's pose, velocity and biases from the motion-capture fit). Its gyro bias
+``b_w_RS_S`` is interpolated to the gyro's samples (held at its first and last value outside
+its span) and subtracted. Its velocity, turned into the body frame (``v_B = R_BS(imu) R_RS^T
+v_RS_R``, ``R_RS`` from ``q_RS``), gives the translation direction at each frame.
+
 The log written: ``camera.yaml``, ``frames/`` (the images, copied or linked, renumbered
 ``000000.png, ...``) with ``frames.csv`` (``frame,t_s,file``), and ``truth.csv`` with
-``t_s,p_rad_s,q_rad_s,r_rad_s`` only: the gyro resampled to the frame times. EuRoC has no air
-data, so there are no ``alpha_rad``/``beta_rad`` columns. ``t_s`` counts seconds from the first
-frame kept; frames outside the gyro's time span are dropped. Run ``vgraph track`` (or
-:func:`vgraph.tracker.track_log`) on the result to get ``tracks.csv``.
+``t_s,p_rad_s,q_rad_s,r_rad_s`` (the gyro, bias-corrected where the ground truth has the bias,
+resampled to the frame times) and, with a ground truth, ``speed_m_s`` (``|v_B|``) and
+:data:`TRUTH_DIRECTION_COLUMNS` ``vel_dir_x_body, vel_dir_y_body, vel_dir_z_body``: the unit
+vector of the body-frame velocity, empty (NaN) at frames outside the ground truth's span or
+slower than ``min_speed_m_s``. EuRoC has no air data, so there are no
+``alpha_rad``/``beta_rad`` columns (its body frame is no aircraft's either). ``t_s`` counts
+seconds from the first frame kept; frames outside the gyro's time span are dropped. Run
+``vgraph track`` (or :func:`vgraph.tracker.track_log`) on the result to get ``tracks.csv``.
+The log is assembled in a hidden folder beside the output and moved in only once complete: a
+failed import leaves nothing behind (and an old log, with ``force``, as it was).
 
 Axes. vgraph's body frame is the aircraft's (x nose, y right wing, z down); a EuRoC rig has no
 nose. Here the *body frame is EuRoC's body frame B*, which in EuRoC is the IMU's sensor frame
@@ -32,6 +49,7 @@ truth component by component, though "roll/pitch/yaw" here mean rates about B's 
 """
 import os
 import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +65,24 @@ from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, TRU
 from vgraph.factors import frames as axes
 
 
+#: Ground-truth folder of a EuRoC recording.
+GROUNDTRUTH = "state_groundtruth_estimate0"
+#: Columns of its ``data.csv`` in EuRoC's order (the header's names, units dropped); used when
+#: the file has no header.
+GROUNDTRUTH_COLUMNS = ("timestamp", "p_RS_R_x", "p_RS_R_y", "p_RS_R_z", "q_RS_w", "q_RS_x",
+                       "q_RS_y", "q_RS_z", "v_RS_R_x", "v_RS_R_y", "v_RS_R_z", "b_w_RS_S_x",
+                       "b_w_RS_S_y", "b_w_RS_S_z", "b_a_RS_S_x", "b_a_RS_S_y", "b_a_RS_S_z")
+#: Truth columns of the body-frame velocity's unit vector (x, y, z in body axes).
+TRUTH_DIRECTION_COLUMNS = ("vel_dir_x_body", "vel_dir_y_body", "vel_dir_z_body")
+#: Truth column of the body-frame speed, m/s.
+TRUTH_SPEED_COLUMN = "speed_m_s"
+#: Default slowest speed with a direction in truth, m/s: a hovering MAV's velocity direction is
+#: noise of the motion-capture fit.
+MIN_SPEED_M_S = 0.2
+#: Distortion model names of an equidistant (fisheye) camera in a ``sensor.yaml``.
+_EQUIDISTANT = ("equidistant", "equi", "fisheye", "kannala-brandt", "kannala_brandt")
+
+
 @dataclass
 class EurocImport:
     """What :func:`import_euroc` wrote.
@@ -57,15 +93,22 @@ class EurocImport:
     frames : table
         ``frame``, ``t_s``, ``file`` (relative to the log directory).
     truth : table
-        ``t_s, p_rad_s, q_rad_s, r_rad_s``, body (EuRoC B) axes, rad/s.
+        ``t_s, p_rad_s, q_rad_s, r_rad_s``, body (EuRoC B) axes, rad/s; with a ground truth
+        also ``speed_m_s`` and :data:`TRUTH_DIRECTION_COLUMNS` (NaN where unknown).
     n_dropped : int
         Frames left out because the gyro does not cover their time.
+    bias_subtracted : bool
+        The ground truth's gyro bias was subtracted.
+    n_direction : int
+        Frames with a velocity direction in truth.
     """
 
     camera: CameraModel
     frames: dict
     truth: dict
     n_dropped: int
+    bias_subtracted: bool = False
+    n_direction: int = 0
 
 
 def _err(path, problem):
@@ -135,13 +178,15 @@ def read_euroc_camera(path):
     Returns
     -------
     CameraModel
-        Pinhole, OpenCV distortion ``k1 k2 p1 p2 0``, ``R_body_camera`` = rotation of ``T_BS``.
+        Pinhole with OpenCV distortion ``k1 k2 p1 p2 0``, or (``distortion_model:
+        equidistant``, TUM-VI) an ``equidistant`` lens ``k1 k2 k3 k4``; ``R_body_camera`` =
+        rotation of ``T_BS``.
 
     Raises
     ------
     LogFormatError
         Missing keys, a camera model other than pinhole, a distortion model other than
-        radial-tangential, bad numbers.
+        radial-tangential or equidistant, bad numbers.
     """
     path = Path(path)
     data = read_sensor_yaml(path)
@@ -149,9 +194,10 @@ def read_euroc_camera(path):
     if model != "pinhole":
         raise _err(path, f"camera_model {model!r} is not supported (only pinhole)")
     dist_model = str(data.get("distortion_model", "radial-tangential")).strip().lower()
-    if dist_model not in ("radial-tangential", "radtan", "plumb_bob"):
+    if dist_model not in ("radial-tangential", "radtan", "plumb_bob") + _EQUIDISTANT:
         raise _err(path, f"distortion_model {dist_model!r} is not supported "
-                         "(only radial-tangential, OpenCV's k1 k2 p1 p2)")
+                         "(radial-tangential, OpenCV's k1 k2 p1 p2, or equidistant, "
+                         "cv2.fisheye's k1 k2 k3 k4)")
     fu, fv, cu, cv = _numbers(path, data, "intrinsics", 4)
     k = _numbers(path, data, "distortion_coefficients", 4)
     w, h = _numbers(path, data, "resolution", 2)
@@ -160,8 +206,11 @@ def read_euroc_camera(path):
     if fu <= 0 or fv <= 0:
         raise _err(path, f"focal lengths must be positive, got {fu}, {fv}")
     R = _rotation_of(path, _transform(path, data))
+    fisheye = dist_model in _EQUIDISTANT
     return CameraModel(width=int(w), height=int(h), fx=float(fu), fy=float(fv), cx=float(cu),
-                       cy=float(cv), R_body_camera=R, distortion=np.array([*k, 0.0]))
+                       cy=float(cv), R_body_camera=R,
+                       distortion=np.array(k) if fisheye else np.array([*k, 0.0]),
+                       lens="equidistant" if fisheye else "pinhole-radtan")
 
 
 def _read_rows(path, n_columns):
@@ -250,12 +299,143 @@ def read_euroc_gyro(imu_dir):
     bad = ~np.all(np.isfinite(w), axis=1)
     if bad.any():
         raise _err(csv, f"line {rows[int(np.argmax(bad))][0]}: non-finite gyro value")
-    yaml_path = imu_dir / "sensor.yaml"
+    return ts, w @ imu_rotation(imu_dir).T
+
+
+def imu_rotation(imu_dir):
+    """``R_BS`` of ``mav0/imuN`` (rotation of its ``sensor.yaml``'s ``T_BS``; identity if the
+    file or the key is absent), shape (3, 3)."""
+    yaml_path = Path(imu_dir) / "sensor.yaml"
     if yaml_path.is_file():
         data = read_sensor_yaml(yaml_path)
         if "T_BS" in data:
-            w = w @ _rotation_of(yaml_path, _transform(yaml_path, data)).T
-    return ts, w
+            return _rotation_of(yaml_path, _transform(yaml_path, data))
+    return np.eye(3)
+
+
+def _header_names(path):
+    """Column names of a EuRoC CSV's ``#`` header line (units in brackets dropped), or None."""
+    for line in read_text(str(path)).splitlines():
+        s = line.strip()
+        if not s:
+            continue
+        if not s.startswith("#"):
+            return None
+        return [p.split("[")[0].strip().lstrip("#").strip() for p in s.split(",")]
+    return None
+
+
+def read_euroc_groundtruth(gt_dir):
+    """The ground truth of ``mav0/state_groundtruth_estimate0``.
+
+    Returns
+    -------
+    dict
+        ``t_ns`` (N,) int64; ``q_RS`` (N, 4) unit quaternions ``w x y z`` (sign made continuous)
+        or None; ``v_R`` (N, 3), m/s, or None; ``b_w`` (N, 3) gyro bias in the IMU's axes,
+        rad/s, or None. A group is None when the file lacks all its columns.
+
+    Raises
+    ------
+    LogFormatError
+        Naming the file (and line): a group with some of its columns only, fields missing or
+        not numbers, non-finite values, timestamps not strictly increasing, a quaternion far
+        from unit length.
+    """
+    csv = Path(gt_dir) / "data.csv"
+    if not csv.is_file():
+        raise _err(csv, "no such file")
+    names = _header_names(csv) or list(GROUNDTRUTH_COLUMNS)
+    rows = _read_rows(csv, len(names))
+    ts = _timestamps(csv, rows)
+    index = {n: i for i, n in enumerate(names)}
+
+    def group(cols):
+        have = [c for c in cols if c in index]
+        if not have:
+            return None
+        if len(have) < len(cols):
+            missing = [c for c in cols if c not in index]
+            raise _err(csv, f"has {', '.join(have)} but not {', '.join(missing)}")
+        out = np.empty((len(rows), len(cols)))
+        for r, (n, parts) in enumerate(rows):
+            try:
+                out[r] = [float(parts[index[c]]) for c in cols]
+            except ValueError:
+                raise _err(csv, f"line {n}: {', '.join(cols)} must be numbers") from None
+        bad = ~np.all(np.isfinite(out), axis=1)
+        if bad.any():
+            raise _err(csv, f"line {rows[int(np.argmax(bad))][0]}: non-finite "
+                            f"{cols[0][:-2]} value")
+        return out
+
+    q = group(("q_RS_w", "q_RS_x", "q_RS_y", "q_RS_z"))
+    if q is not None:
+        norm = np.linalg.norm(q, axis=1)
+        bad = np.abs(norm - 1.0) > 1e-2
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise _err(csv, f"line {rows[i][0]}: q_RS has length {norm[i]:.6g}, not a unit "
+                            "quaternion")
+        q = q / norm[:, None]
+        # q and -q are one rotation: make neighbours agree so that interpolation is short.
+        flip = np.concatenate([[1.0], np.sign(np.sum(q[1:] * q[:-1], axis=1))])
+        q = q * np.cumprod(np.where(flip == 0, 1.0, flip))[:, None]
+    return {"t_ns": ts, "q_RS": q, "v_R": group(("v_RS_R_x", "v_RS_R_y", "v_RS_R_z")),
+            "b_w": group(("b_w_RS_S_x", "b_w_RS_S_y", "b_w_RS_S_z"))}
+
+
+def _rotation_from_quaternion(q):
+    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) ``w x y z``."""
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], axis=1)
+
+
+def _interp_columns(t, ts, values):
+    """Each column of ``values`` (N, k) linearly interpolated at ``t`` (F,): (F, k)."""
+    return np.column_stack([np.interp(t, ts, values[:, i]) for i in range(values.shape[1])])
+
+
+def body_velocity_direction(t_s, gt_t_s, gt, R_BS_imu, min_speed_m_s=MIN_SPEED_M_S):
+    """Body-frame speed and velocity direction at times ``t_s`` from a ground truth.
+
+    Parameters
+    ----------
+    t_s : array, shape (F,)
+        Times, s, on the clock of ``gt_t_s``.
+    gt_t_s : array, shape (N,)
+        Ground-truth times, s.
+    gt : dict
+        From :func:`read_euroc_groundtruth` (``q_RS`` and ``v_R`` not None).
+    R_BS_imu : array, shape (3, 3)
+        The IMU's mount in the body frame (:func:`imu_rotation`).
+    min_speed_m_s : float
+        Slower frames get no direction, m/s.
+
+    Returns
+    -------
+    speed : array, shape (F,)
+        ``|v_B|``, m/s; NaN outside the ground truth's span.
+    direction : array, shape (F, 3)
+        ``v_B / |v_B|`` in body axes; NaN outside the span or below ``min_speed_m_s``.
+    """
+    inside = (t_s >= gt_t_s[0]) & (t_s <= gt_t_s[-1])
+    q = _interp_columns(t_s, gt_t_s, gt["q_RS"])
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    v_R = _interp_columns(t_s, gt_t_s, gt["v_R"])
+    # v_S = R_RS^T v_R, then into the body frame.
+    v_S = np.einsum("fji,fj->fi", _rotation_from_quaternion(q), v_R)
+    v_B = v_S @ np.asarray(R_BS_imu, dtype=float).T
+    speed = np.linalg.norm(v_B, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        direction = v_B / speed[:, None]
+    direction[~inside | ~(speed >= min_speed_m_s)] = np.nan
+    speed[~inside] = np.nan
+    return speed, direction
 
 
 def _window_mean(t, ts, w, half):
@@ -285,8 +465,9 @@ def _find_mav0(path):
 
 
 def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_window_s=0.0,
+                 groundtruth=GROUNDTRUTH, subtract_gyro_bias=True, min_speed_m_s=MIN_SPEED_M_S,
                  progress=False, force=False):
-    """Turn a EuRoC / ASL recording into a log directory (without tracks).
+    """Turn a EuRoC / ASL / TUM-VI recording into a log directory (without tracks).
 
     Parameters
     ----------
@@ -302,12 +483,18 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
         0: gyro linearly interpolated at each frame time; > 0: its mean over a window of this
         length centred on the frame time (e.g. one frame period, to match flow measured between
         frames), s.
+    groundtruth : str or None
+        Ground-truth folder under ``mav0``, used where present (None: ignored).
+    subtract_gyro_bias : bool
+        Subtract the ground truth's gyro bias ``b_w_RS_S`` where it has one.
+    min_speed_m_s : float
+        Frames slower than this get no velocity direction in truth, m/s.
     progress : bool
         Progress bar on stderr.
     force : bool
-        Replace an existing log in ``out_dir`` (its files and ``frames/`` are removed once the
-        recording has been read). Without it a non-empty ``out_dir`` is refused before any
-        work; a directory holding files that are not a log's is always refused.
+        Replace an existing log in ``out_dir`` (only once the new one is complete). Without it
+        a non-empty ``out_dir`` is refused before any work; a directory holding files that are
+        not a log's is always refused.
 
     Returns
     -------
@@ -318,11 +505,15 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
     LogFormatError
         Missing or malformed files, images of another size than ``resolution``, no frame inside
         the gyro's time span, image names in ``data.csv`` outside its ``data/`` folder.
+    ValueError
+        A bad ``gyro_window_s`` or ``min_speed_m_s``.
     OSError
         ``out_dir`` not empty (without ``force``) or not writable.
     """
     if not np.isfinite(gyro_window_s) or gyro_window_s < 0:
         raise ValueError(f"gyro_window_s must be a finite number >= 0, got {gyro_window_s!r}")
+    if not np.isfinite(min_speed_m_s) or min_speed_m_s < 0:
+        raise ValueError(f"min_speed_m_s must be a finite number >= 0, got {min_speed_m_s!r}")
     check_log_directory(out_dir, force=force)       # before reading the recording
     mav0 = _find_mav0(path)
     cam_dir, imu_dir = mav0 / camera, mav0 / imu
@@ -331,6 +522,9 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
     t_imu, omega = read_euroc_gyro(imu_dir)
     if len(t_imu) < 2:
         raise _err(imu_dir / "data.csv", "need at least two gyro samples")
+    gt = None
+    if groundtruth is not None and (mav0 / groundtruth).is_dir():
+        gt = read_euroc_groundtruth(mav0 / groundtruth)
 
     # Frames whose (window around the) time the gyro covers; times relative to the first IMU
     # sample in float seconds (ns integers would lose nothing, floats of ~1e18 ns would).
@@ -342,10 +536,18 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
         raise _err(imu_dir / "data.csv", "the gyro does not cover the time of any frame of "
                                          f"{cam_dir / 'data.csv'}")
     ts_img, img_paths = ts_img[keep], [p for p, k in zip(img_paths, keep) if k]
+    R_BS_imu = imu_rotation(imu_dir)
+    bias_subtracted = False
+    if gt is not None:
+        ts_gt = (gt["t_ns"] - t_imu[0]) * 1e-9
+        if subtract_gyro_bias and gt["b_w"] is not None:
+            # The bias drifts slowly: held at its end values outside the ground truth's span.
+            omega = omega - _interp_columns(ts_imu, ts_gt, gt["b_w"]) @ R_BS_imu.T
+            bias_subtracted = True
     if half > 0:
         w = _window_mean(ts_img, ts_imu, omega, half)
     else:
-        w = np.column_stack([np.interp(ts_img, ts_imu, omega[:, i]) for i in range(3)])
+        w = _interp_columns(ts_img, ts_imu, omega)
 
     first = cv2.imread(str(img_paths[0]), cv2.IMREAD_UNCHANGED)
     if first is None:
@@ -354,27 +556,62 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
         raise _err(cam_dir / "sensor.yaml", f"resolution {cam.width} x {cam.height} but "
                    f"{img_paths[0].name} is {first.shape[1]} x {first.shape[0]}")
 
-    out_dir = Path(out_dir)
-    # An old log's tracks.csv and frames would otherwise pass for this recording's.
-    clear_log_directory(out_dir)
-    (out_dir / FRAMES_DIR).mkdir()
-    files = []
-    it = enumerate(img_paths)
-    if progress:
-        from tqdm import tqdm
-        it = tqdm(it, total=len(img_paths), desc="import", unit="frame")
-    for k, src in it:
-        rel = frame_file(k, src.suffix.lower())
-        dst = out_dir / rel
-        if link:
-            os.symlink(src.resolve(), dst)
-        else:
-            shutil.copyfile(src, dst)
-        files.append(rel)
     t_rel = ts_img - ts_img[0]
-    frames = {"frame": np.arange(len(files)), "t_s": t_rel, "file": np.array(files, dtype=object)}
     truth = {"t_s": t_rel, "p_rad_s": w[:, 0], "q_rad_s": w[:, 1], "r_rad_s": w[:, 2]}
-    write_camera(out_dir / CAMERA_FILE, cam)
-    write_frames(out_dir / FRAMES_FILE, frames)
-    write_truth(out_dir / TRUTH_FILE, truth)
-    return EurocImport(camera=cam, frames=frames, truth=truth, n_dropped=int((~keep).sum()))
+    n_direction = 0
+    if gt is not None and gt["q_RS"] is not None and gt["v_R"] is not None:
+        speed, direction = body_velocity_direction(ts_img, ts_gt, gt, R_BS_imu, min_speed_m_s)
+        truth[TRUTH_SPEED_COLUMN] = speed
+        truth.update(zip(TRUTH_DIRECTION_COLUMNS, direction.T))
+        n_direction = int(np.isfinite(direction[:, 0]).sum())
+
+    out_dir = Path(out_dir)
+    parent = out_dir.absolute().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    # Assembled beside out_dir and moved in once complete: nothing half-written is left.
+    stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.import-", dir=parent))
+    try:
+        (stage / FRAMES_DIR).mkdir()
+        files = []
+        it = enumerate(img_paths)
+        if progress:
+            from tqdm import tqdm
+            it = tqdm(it, total=len(img_paths), desc="import", unit="frame")
+        for k, src in it:
+            rel = frame_file(k, src.suffix.lower())
+            if link:
+                os.symlink(src.resolve(), stage / rel)
+            else:
+                shutil.copyfile(src, stage / rel)
+            files.append(rel)
+        frames = {"frame": np.arange(len(files)), "t_s": t_rel,
+                  "file": np.array(files, dtype=object)}
+        write_camera(stage / CAMERA_FILE, cam)
+        write_frames(stage / FRAMES_FILE, frames)
+        write_truth(stage / TRUTH_FILE, truth)
+        _move_into_place(stage, out_dir)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return EurocImport(camera=cam, frames=frames, truth=truth, n_dropped=int((~keep).sum()),
+                       bias_subtracted=bias_subtracted, n_direction=n_direction)
+
+
+def _dir_mode():
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o777 & ~umask
+
+
+def _move_into_place(stage, out_dir):
+    """Replace ``out_dir``'s log by the finished one in ``stage`` (same file system)."""
+    if not os.path.lexists(out_dir):
+        os.chmod(stage, _dir_mode())       # mkdtemp made it 0700
+        os.rename(stage, out_dir)
+        return
+    # The old log goes only now that the new one is complete.
+    clear_log_directory(out_dir)
+    os.rename(stage / FRAMES_DIR, out_dir / FRAMES_DIR)
+    for name in (CAMERA_FILE, FRAMES_FILE, TRUTH_FILE):
+        os.replace(stage / name, out_dir / name)
+    os.rmdir(stage)

@@ -175,7 +175,7 @@ def test_imported_log_can_be_tracked(tmp_path):
 @pytest.mark.parametrize("damage, match", [
     (lambda r: (r / "mav0/cam0/sensor.yaml").unlink(), "sensor.yaml: no such file"),
     (lambda r: (r / "mav0/cam0/sensor.yaml").write_text(
-        CAM0_YAML.format(w=W, h=H, model="equidistant")), "equidistant.*not supported"),
+        CAM0_YAML.format(w=W, h=H, model="fov")), "'fov' is not supported"),
     (lambda r: (r / "mav0/cam0/sensor.yaml").write_text(
         CAM0_YAML.format(w=W, h=H, model="radial-tangential").replace(
             "[458.654, 457.296, 367.215, 248.375]", "[458.654, 457.296]")), "intrinsics"),

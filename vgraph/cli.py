@@ -171,8 +171,28 @@ def build_parser():
                    help="least spacing of new corners, px (default 10)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("import-euroc", help="turn a EuRoC/ASL recording into a log")
+    p = sub.add_parser("import-euroc", help="turn a EuRoC/ASL or TUM-VI recording into a log")
     p.add_argument("path", metavar="PATH", help="recording folder (holding mav0/)")
+    p.add_argument("--camera", default="cam0", metavar="CAM",
+                   help="camera folder under mav0 (default cam0)")
+    p.add_argument("--imu", default="imu0", metavar="IMU",
+                   help="IMU folder under mav0 (default imu0)")
+    p.add_argument("--link", action="store_true",
+                   help="symlink the images instead of copying them")
+    p.add_argument("--gyro-window", type=_non_negative_float, default=0.0, metavar="S",
+                   help="truth rates: the gyro's mean over S seconds centred on each frame "
+                        "(default 0: interpolated at the frame time)")
+    gt = p.add_mutually_exclusive_group()
+    gt.add_argument("--groundtruth", default=None, metavar="NAME",
+                    help="ground-truth folder under mav0, used where present (default "
+                         "state_groundtruth_estimate0): gyro bias, velocity direction")
+    gt.add_argument("--no-groundtruth", action="store_true",
+                    help="ignore the ground truth: raw gyro, no velocity direction")
+    p.add_argument("--keep-gyro-bias", action="store_true",
+                   help="do not subtract the ground truth's gyro bias")
+    p.add_argument("--min-speed", type=_non_negative_float, default=None, metavar="M/S",
+                   help="frames slower than this get no velocity direction in truth "
+                        "(default 0.2)")
     p.add_argument("--out", required=True, metavar="LOG")
     p.add_argument("--force", action="store_true",
                    help="replace an existing log in --out (its frames/, tracks, estimates)")
@@ -409,10 +429,22 @@ def _cmd_track(args):
 
 
 def _cmd_import_euroc(args):
-    from vgraph.datasets.euroc import import_euroc
+    from vgraph.datasets import euroc
 
-    import_euroc(args.path, args.out, progress=not args.quiet, force=args.force)
-    print(f"wrote {args.out}")
+    gt = None if args.no_groundtruth else (args.groundtruth or euroc.GROUNDTRUTH)
+    result = euroc.import_euroc(
+        args.path, args.out, camera=args.camera, imu=args.imu, link=args.link,
+        gyro_window_s=args.gyro_window, groundtruth=gt,
+        subtract_gyro_bias=not args.keep_gyro_bias,
+        min_speed_m_s=euroc.MIN_SPEED_M_S if args.min_speed is None else args.min_speed,
+        progress=not args.quiet, force=args.force)
+    n = len(result.frames["frame"])
+    truth = "gyro" + (" (ground truth's bias subtracted)" if result.bias_subtracted else "")
+    if euroc.TRUTH_DIRECTION_COLUMNS[0] in result.truth:
+        truth += f", velocity direction at {result.n_direction} of {n} frames"
+    print(f"wrote {args.out}: {n} frames ({result.camera.lens} camera"
+          f"{f', {result.n_dropped} outside the gyro dropped' if result.n_dropped else ''}); "
+          f"truth: {truth}")
 
 
 def _cmd_import_video(args):
