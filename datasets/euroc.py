@@ -59,9 +59,10 @@ import numpy as np
 from vgraph.datasets.camera import CameraModel
 from vgraph.datasets.camera_yaml import load_yaml, without_opencv_header
 from vgraph.datasets.csv_tables import read_text
-from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, TRUTH_FILE,
-                                       LogFormatError, check_log_directory, clear_log_directory,
-                                       frame_file, write_camera, write_frames, write_truth)
+from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE,
+                                       TRUTH_DIRECTION_COLUMNS, TRUTH_FILE, LogFormatError,
+                                       check_log_directory, clear_log_directory, frame_file,
+                                       write_camera, write_frames, write_truth)
 from vgraph.factors import frames as axes
 
 
@@ -72,8 +73,6 @@ GROUNDTRUTH = "state_groundtruth_estimate0"
 GROUNDTRUTH_COLUMNS = ("timestamp", "p_RS_R_x", "p_RS_R_y", "p_RS_R_z", "q_RS_w", "q_RS_x",
                        "q_RS_y", "q_RS_z", "v_RS_R_x", "v_RS_R_y", "v_RS_R_z", "b_w_RS_S_x",
                        "b_w_RS_S_y", "b_w_RS_S_z", "b_a_RS_S_x", "b_a_RS_S_y", "b_a_RS_S_z")
-#: Truth columns of the body-frame velocity's unit vector (x, y, z in body axes).
-TRUTH_DIRECTION_COLUMNS = ("vel_dir_x_body", "vel_dir_y_body", "vel_dir_z_body")
 #: Truth column of the body-frame speed, m/s.
 TRUTH_SPEED_COLUMN = "speed_m_s"
 #: Default slowest speed with a direction in truth, m/s: a hovering MAV's velocity direction is

@@ -58,6 +58,10 @@ TRUTH_COLUMNS = ("t_s", "p_rad_s", "q_rad_s", "r_rad_s")
 #: Wind-angle columns of ``truth.csv``: written by the simulator, absent from gyro-only truth
 #: (e.g. an imported EuRoC recording); checked like the required columns when present.
 TRUTH_WIND_COLUMNS = ("alpha_rad", "beta_rad")
+#: Translation-direction columns of ``truth.csv`` (optional, e.g. an imported EuRoC recording's
+#: ground truth): the unit vector of the body-frame velocity in body axes; empty (NaN) where
+#: unknown. ``vgraph evaluate`` scores the estimates' direction against them where present.
+TRUTH_DIRECTION_COLUMNS = ("vel_dir_x_body", "vel_dir_y_body", "vel_dir_z_body")
 #: NED position columns of a simulated ``truth.csv``, m (ground at ``down = 0``).
 TRUTH_POSITION_COLUMNS = ("north_m", "east_m", "down_m")
 #: Attitude columns of a simulated ``truth.csv``: Euler 3-2-1 from NED to body, rad

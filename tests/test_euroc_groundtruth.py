@@ -233,3 +233,66 @@ def test_sensor_yaml_with_unknown_distortion_names_both_models(tmp_path):
     p.write_text(CAM0_YAML.format(w=W, h=H, model="omni"))
     with pytest.raises(LogFormatError, match="'omni' is not supported.*equidistant"):
         euroc.read_euroc_camera(p)
+
+
+# --------------------------------------------------------------------------------------------
+# vgraph evaluate scores the direction where the truth has one
+
+
+def _estimates(t, alpha, beta, status=None):
+    n = len(t)
+    est = {"t_s": np.asarray(t, dtype=float), "p_rad_s": np.zeros(n), "q_rad_s": np.zeros(n),
+           "r_rad_s": np.zeros(n), "alpha_rad": np.asarray(alpha, dtype=float),
+           "beta_rad": np.asarray(beta, dtype=float),
+           "status": np.array(status or ["ok"] * n, dtype=object)}
+    return est
+
+
+def test_direction_error_is_the_angle_between_the_directions():
+    from vgraph.evaluate import DIRECTION, evaluate, evaluation_json, format_evaluation
+
+    t = np.arange(6) * 0.1
+    d = np.tile([1.0, 0.0, 0.0], (6, 1))
+    d[3] = np.nan                                        # a hover: no direction
+    truth = {"t_s": t, "p_rad_s": np.zeros(6), "q_rad_s": np.zeros(6), "r_rad_s": np.zeros(6),
+             **dict(zip(euroc.TRUTH_DIRECTION_COLUMNS, d.T))}
+    # Estimates between truth samples; 0.25 and 0.35 s border the gap and are not scored.
+    t_est = np.array([0.0, 0.05, 0.15, 0.25, 0.35, 0.45, 0.5])
+    alpha = np.array([0.1, -0.1, 0.0, 0.0, 0.0, 0.0, np.nan])
+    beta = np.array([0.0, 0.0, 0.05, 0.0, 0.0, -0.02, 0.0])
+    result = evaluate(_estimates(t_est, alpha, beta), truth)
+    r = result[DIRECTION]
+    assert r["present"] and r["n"] == 4 and r["n_skipped"] == 3
+    np.testing.assert_allclose(r["rms"], np.sqrt(np.mean(np.square([0.1, 0.1, 0.05, 0.02]))),
+                               rtol=1e-12)
+    np.testing.assert_allclose(r["max_abs"], 0.1, rtol=1e-12)
+    assert '"direction"' in evaluation_json(result)
+    assert "dir [deg]" in format_evaluation(result)
+    # Truth without the columns: no direction anywhere in the reports.
+    plain = evaluate(_estimates(t_est, alpha, beta), {k: truth[k] for k in list(truth)[:4]})
+    assert DIRECTION not in plain and '"direction"' not in evaluation_json(plain)
+    assert "dir" not in format_evaluation(plain)
+
+
+def test_imported_recording_evaluates_the_direction(tmp_path, capsys):
+    """import-euroc, then an estimates file 0.02 rad off in beta: ``vgraph evaluate`` gives a
+    direction RMS of 0.02 rad (1.146 deg) over the frames with a direction."""
+    from vgraph.datasets.flightlog import write_estimates
+
+    _recording(tmp_path / "rec", n_frames=8)
+    _write_groundtruth(tmp_path / "rec", speed_scale=lambda t: 0.05 if t > 0.27 else 1.0)
+    result = euroc.import_euroc(tmp_path / "rec", tmp_path / "log")
+    d = np.column_stack([result.truth[c] for c in euroc.TRUTH_DIRECTION_COLUMNS])
+    alpha, beta = np.arctan2(d[:, 2], d[:, 0]), np.arcsin(d[:, 1]) + 0.02
+    est = _estimates(result.truth["t_s"], np.nan_to_num(alpha), np.nan_to_num(beta))
+    for c in ("sigma_p_rad_s", "sigma_q_rad_s", "sigma_r_rad_s", "sigma_alpha_rad",
+              "sigma_beta_rad"):
+        est[c] = np.full(8, np.nan)
+    est["n_features"] = np.full(8, 50)
+    write_estimates(tmp_path / "log" / "estimates.csv", est)
+    code, out, err = _cli(capsys, "evaluate", tmp_path / "log", "--json")
+    assert code == 0, err
+    import json
+    direction = json.loads(out)["direction"]
+    assert direction["n"] == result.n_direction == 6 and direction["unit"] == "deg"
+    np.testing.assert_allclose(direction["rms"], np.rad2deg(0.02), rtol=1e-6)

@@ -32,6 +32,28 @@ QUANTITIES = {
     "beta": ("beta_rad", "rad", "deg", np.rad2deg(1.0)),
 }
 _ANGLES = ("alpha", "beta")
+#: The translation direction, scored only where the truth has
+#: :data:`vgraph.datasets.flightlog.TRUTH_DIRECTION_COLUMNS` (an imported EuRoC recording): the
+#: angle (>= 0) between the estimate's body velocity direction, from its alpha and beta, and the
+#: truth's. It then follows the quantities of :data:`QUANTITIES` in every report.
+DIRECTION = "direction"
+_DIRECTION_ENTRY = ("vel_dir_body", "rad", "deg", np.rad2deg(1.0))
+
+
+def quantity_names(result):
+    """The quantities of an :func:`associate` or :func:`evaluate` result: :data:`QUANTITIES`'
+    names, then :data:`DIRECTION` where the truth has a direction."""
+    return list(QUANTITIES) + ([DIRECTION] if DIRECTION in result else [])
+
+
+def _quantity(name):
+    """``(column, SI unit, display unit, display factor)`` of a quantity."""
+    return _DIRECTION_ENTRY if name == DIRECTION else QUANTITIES[name]
+
+
+def _label(name):
+    """A quantity's name in the text tables (``dir``: the direction, to fit the columns)."""
+    return "dir" if name == DIRECTION else name
 
 #: Keys of :func:`error_statistics`' result, in display order.
 STATISTICS = ("n", "rms", "mean", "std", "median_abs", "p95_abs", "max_abs", "norm2", "z_rms",
@@ -132,8 +154,10 @@ def associate(estimates, truth, t_offset_s=0.0, time_tolerance_s=None):
         estimate rows), ``t_s`` (shifted
         estimate times, s), ``error`` (estimate minus truth; angles wrapped to [-pi, pi)) and
         ``sigma`` (NaN where the estimates give none), arrays of shape (n_used,), and
-        ``n_skipped`` (associated frames not used). Also ``t_s`` (every shifted estimate time,
-        (K,)), ``status`` (object array (K,)), ``associated`` (bool (K,)), ``n_frames`` (K),
+        ``n_skipped`` (associated frames not used); the same for :data:`DIRECTION` where the
+        truth has a direction (``error`` the angle, >= 0). Also ``t_s`` (every shifted
+        estimate time, (K,)), ``status`` (object array (K,)), ``associated`` (bool (K,)),
+        ``n_frames`` (K),
         ``n_outside_truth`` (frames not associated) and ``truth_span_s`` (first, last truth
         time, s).
 
@@ -188,6 +212,9 @@ def associate(estimates, truth, t_offset_s=0.0, time_tolerance_s=None):
     for name, (col, unit, _, _) in QUANTITIES.items():
         pairs[name] = _pair_one(name, col, unit, estimates, truth, t_est, t_clip, t_true, use,
                                 int(associated.sum()))
+    direction = _pair_direction(estimates, truth, t_est, t_true, use, int(associated.sum()))
+    if direction is not None:
+        pairs[DIRECTION] = direction
     pairs.update(t_s=t_est, status=status, associated=associated, n_frames=n,
                  n_outside_truth=int(n - associated.sum()),
                  truth_span_s=(float(t_true[0]), float(t_true[-1])))
@@ -217,6 +244,47 @@ def _pair_one(name, col, unit, estimates, truth, t_est, t_clip, t_true, use, n_a
             "sigma": sigma, "n_skipped": int(n_associated - used.sum())}
 
 
+def _pair_direction(estimates, truth, t_est, t_true, use, n_associated):
+    """:func:`_pair_one` of :data:`DIRECTION`, or None when the truth has no direction.
+
+    The truth's unit vectors are interpolated between two samples that both have one (a gap of
+    unknown direction, a hovering MAV, is not bridged) and normalised; the error is the angle
+    to ``(cos a cos b, sin b, sin a cos b)`` of the estimate's alpha ``a`` and beta ``b``.
+    """
+    from vgraph.datasets.flightlog import TRUTH_DIRECTION_COLUMNS
+
+    if not all(c in truth for c in TRUTH_DIRECTION_COLUMNS):
+        return None
+    d_true = np.column_stack([np.atleast_1d(np.asarray(truth[c], dtype=float))
+                              for c in TRUTH_DIRECTION_COLUMNS])
+    known = np.all(np.isfinite(d_true), axis=1)
+    if not known.any():
+        return None
+    if "alpha_rad" not in estimates or "beta_rad" not in estimates:
+        return {"present": False, "reason": "no alpha, beta in estimates", "unit": "rad",
+                "row": np.empty(0, dtype=int), "t_s": np.empty(0), "error": np.empty(0),
+                "sigma": np.empty(0), "n_skipped": n_associated}
+    a = np.atleast_1d(np.asarray(estimates["alpha_rad"], dtype=float))
+    b = np.atleast_1d(np.asarray(estimates["beta_rad"], dtype=float))
+    d_est = np.column_stack([np.cos(a) * np.cos(b), np.sin(b), np.sin(a) * np.cos(b)])
+    m = len(t_true)
+    j = np.searchsorted(t_true, t_est, side="right")      # t_true[j - 1] <= t < t_true[j]
+    lo, hi = np.clip(j - 1, 0, m - 1), np.clip(j, 0, m - 1)
+    span = t_true[hi] - t_true[lo]
+    w = np.where(span > 0, (t_est - t_true[lo]) / np.where(span > 0, span, 1.0), 0.0)
+    w = np.clip(w, 0.0, 1.0)
+    has_truth = known[lo] & (known[hi] | (w == 0.0))
+    used = use & has_truth & np.all(np.isfinite(d_est), axis=1)
+    d_hi = np.where(known[hi[used], None], d_true[hi[used]], 0.0)    # w = 0 there if unknown
+    d = (1.0 - w[used, None]) * d_true[lo[used]] + w[used, None] * d_hi
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    e = d_est[used]
+    err = np.arctan2(np.linalg.norm(np.cross(e, d), axis=1), np.sum(e * d, axis=1))
+    return {"present": True, "reason": "", "unit": "rad", "row": np.flatnonzero(used),
+            "t_s": t_est[used], "error": err, "sigma": np.full(len(err), np.nan),
+            "n_skipped": int(n_associated - used.sum())}
+
+
 def evaluate(estimates, truth, t_offset_s=0.0, time_tolerance_s=None):
     """Errors of estimates against truth, per quantity (SI units).
 
@@ -242,7 +310,8 @@ def evaluate(estimates, truth, t_offset_s=0.0, time_tolerance_s=None):
         Also ``n_frames`` (estimate rows), ``n_outside_truth`` (rows not associated with
         truth), ``n_ok`` (status ok), ``by_status`` (status -> count, every row) and
         ``skipped_by_status`` (the same without ``ok``). Angle errors are wrapped to
-        [-pi, pi).
+        [-pi, pi). Where the truth has a direction, also :data:`DIRECTION` (the angle between
+        the estimated and the true velocity direction, rad; no sigmas).
 
     Raises
     ------
@@ -267,7 +336,7 @@ def summarize(pairs, rows=None):
     status = pairs["status"][rows]
     n_associated = int((pairs["associated"] & rows).sum())
     result = {}
-    for name in QUANTITIES:
+    for name in quantity_names(pairs):
         q = pairs[name]
         take = rows[q["row"]]
         stats = error_statistics(q["error"][take], q["sigma"][take])
@@ -312,7 +381,7 @@ def display_statistics(stats, name):
     name : str
         The quantity (a key of :data:`QUANTITIES`).
     """
-    factor = QUANTITIES[name][3]
+    factor = _quantity(name)[3]
     out = {}
     for _, key, kind in _TABLE:
         value = stats[key]
@@ -342,10 +411,14 @@ def format_evaluation(result, title=None):
     head = f"{'quantity':<13}" + "".join(f"{h:>{_WIDTH[k]}}" for h, _, k in _TABLE)
     lines = [] if title is None else [str(title)]
     lines += ["errors: rates in deg/s, angles in deg; z = error / the estimate's sigma; "
-              "2-norm = sqrt of the sum of squared errors", head, "-" * len(head)]
-    for name, (_, _, display_unit, _) in QUANTITIES.items():
+              "2-norm = sqrt of the sum of squared errors"]
+    if DIRECTION in result:
+        lines.append("dir: angle between the estimated (alpha, beta) and the true body "
+                     "velocity direction")
+    lines += [head, "-" * len(head)]
+    for name in quantity_names(result):
         r = result[name]
-        label = f"{name} [{display_unit}]"
+        label = f"{_label(name)} [{_quantity(name)[2]}]"
         if not r["present"]:
             lines.append(f"{label:<13}{'absent (' + r['reason'] + ')':>40}")
             continue
@@ -442,7 +515,8 @@ def _report_entry(stats, name):
 
 
 def evaluation_json(result, segments=None):
-    """The evaluation as a JSON object keyed ``p q r alpha beta`` (display units).
+    """The evaluation as a JSON object keyed ``p q r alpha beta`` (and ``direction`` where the
+    truth has one; display units).
 
     Parameters
     ----------
@@ -460,8 +534,8 @@ def evaluation_json(result, segments=None):
         ``within_1sigma`` and ``within_3sigma`` fractions (0-1); NaN is ``null``.
     """
     obj = {}
-    for name, (_, _, display_unit, _) in QUANTITIES.items():
-        entry = {"unit": display_unit, "present": bool(result[name]["present"]),
+    for name in quantity_names(result):
+        entry = {"unit": _quantity(name)[2], "present": bool(result[name]["present"]),
                  **_report_entry(result[name], name)}
         if segments is not None:
             entry["segments"] = [{"t_start_s": float(a), "t_end_s": float(b),
@@ -508,9 +582,9 @@ def evaluation_table(result, segments=None, span_s=None):
     parts += [(str(k), a, b, r) for k, (a, b, r) in enumerate(segments or ())]
     rows = []
     for label, a, b, res in parts:
-        for name, (_, _, display_unit, _) in QUANTITIES.items():
+        for name in quantity_names(res):
             rows.append({"segment": label, "t_start_s": float(a), "t_end_s": float(b),
-                         "quantity": name, "unit": display_unit,
+                         "quantity": name, "unit": _quantity(name)[2],
                          **_report_entry(res[name], name)})
     table = {}
     for c in CSV_COLUMNS:
@@ -534,9 +608,9 @@ def format_segments(segments):
     segments : list of (t_start_s, t_end_s, result)
         From :func:`evaluate_segments`.
     """
-    names = list(QUANTITIES)
-    head = f"{'segment, s':<16}" + "".join(f"{n:>9}" for n in names) + "".join(
-        f"{'n ' + n:>9}" for n in names)
+    names = quantity_names(segments[0][2]) if segments else list(QUANTITIES)
+    head = f"{'segment, s':<16}" + "".join(f"{_label(n):>9}" for n in names) + "".join(
+        f"{'n ' + _label(n):>9}" for n in names)
     lines = ["RMS error per segment (rates deg/s, angles deg), frames used", head,
              "-" * len(head)]
     for a, b, res in segments:
@@ -638,13 +712,13 @@ def plot_errors(pairs, path, title=None, n_sigma=3.0):
 
     from matplotlib.figure import Figure
 
-    names = [n for n in QUANTITIES if pairs[n]["present"]]
+    names = [n for n in quantity_names(pairs) if pairs[n]["present"]]
     if not names:
         raise ValueError("no quantity of the estimates has truth to plot errors against")
     fig = Figure(figsize=(8.5, 1.9 * len(names) + 0.8), layout="constrained")
     axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
     for ax, name in zip(axes, names):
-        q, factor, unit = pairs[name], QUANTITIES[name][3], QUANTITIES[name][2]
+        q, factor, unit = pairs[name], _quantity(name)[3], _quantity(name)[2]
         t, e, s = q["t_s"], q["error"] * factor, q["sigma"] * factor * n_sigma
         if np.any(np.isfinite(s)):
             ax.fill_between(t, -s, s, color="tab:blue", alpha=0.2, linewidth=0,
