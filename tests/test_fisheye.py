@@ -12,7 +12,7 @@ from vgraph.datasets.flightlog import read_camera, write_camera
 from vgraph.factors import flow_model as fm
 
 K4 = np.array([0.031, -0.0062, 0.0011, -0.00017])
-#: 640 x 480, 120 deg horizontal field of the ideal equidistant lens: corners 73 deg off axis.
+#: 640 x 480, 120 deg horizontal field of the ideal equidistant lens: corners 72 deg off axis.
 FISHEYE = CameraModel.from_fov(640, 480, np.deg2rad(120.0), lens="equidistant", distortion=K4)
 #: TUM-VI's cam0 (512 x 512, 195 deg lens): its corners see beyond 90 deg.
 TUMVI = CameraModel(width=512, height=512, fx=190.97847715128717, fy=190.9733070521226,
