@@ -311,3 +311,18 @@ def test_renderer_refuses_rays_beyond_90_degrees():
 
     with pytest.raises(ValueError, match="rays lie 90 deg or more from the optical axis"):
         CityRenderer(TUMVI, None)
+
+
+def test_import_video_with_a_fisheye_calibration_writes_an_equidistant_camera(tmp_path):
+    from vgraph.datasets.video import import_video
+
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    for k in range(3):
+        cv2.imwrite(str(folder / f"img{k}.png"), rng.integers(0, 255, (480, 640), np.uint8))
+    calib = _write_opencv_fisheye(tmp_path / "fe.yaml", K4, fisheye_model=1)
+    result = import_video(folder, calib, tmp_path / "log", fps=30.0)
+    cam = read_camera(tmp_path / "log" / "camera.yaml")
+    assert result.camera.lens == cam.lens == "equidistant"
+    np.testing.assert_array_equal(cam.distortion, K4)
