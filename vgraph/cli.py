@@ -200,6 +200,26 @@ def build_parser():
     p.add_argument("--force", action="store_true",
                    help="replace an existing log in --out (its frames/, tracks, estimates)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("import-ulog", help="turn a PX4 flight log (ULog) into truth.csv: rates, "
+                                           "vane alpha/beta; with --video, also its frames on "
+                                           "the flight computer's clock")
+    p.add_argument("path", metavar="FILE.ulg", help="PX4 ULog file")
+    p.add_argument("--video", metavar="PATH",
+                   help="the flight's video file or image folder; its frames take the ULog's "
+                        "camera_capture/camera_trigger times (needs --calib)")
+    p.add_argument("--calib", metavar="FILE",
+                   help="the video's calibration: OpenCV FileStorage YAML/XML, Kalibr "
+                        "camchain, or a vgraph camera.yaml")
+    p.add_argument("--mount", metavar="NAME",
+                   help="camera mount, as for import-video (default: the calibration's, else "
+                        "nose)")
+    p.add_argument("--camera", default="cam0", metavar="CAM",
+                   help="camera of a Kalibr camchain (default cam0)")
+    p.add_argument("--out", required=True, metavar="LOG")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing log in --out (its frames/, tracks, estimates)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
@@ -427,10 +447,37 @@ def _cmd_import_video(args):
           f"{result.calibration_format} calibration, mount from {result.mount}")
 
 
+def _cmd_import_ulog(args):
+    from vgraph.datasets.ulog import import_ulog
+
+    r = import_ulog(args.path, args.out, video=args.video, calib=args.calib, mount=args.mount,
+                    camera=args.camera, force=args.force, progress=not args.quiet)
+    rates = r.rate_source + (f" less {r.bias_source}'s gyro bias" if r.bias_source else "")
+    winds = f", alpha/beta from {' and '.join(r.wind_sources)}" if r.wind_sources else \
+        ", no vanes (no alpha/beta)"
+    dropped = f" ({r.n_truth_dropped} samples left out)" if r.n_truth_dropped else ""
+    print(f"truth: {len(r.truth['t_s'])} rows, rates from {rates}{winds}{dropped}")
+    if r.frame_times_s is not None:
+        filled = f", {r.n_seq_filled} missing from the log interpolated" if r.n_seq_filled \
+            else ""
+        print(f"camera: {len(r.frame_times_s)} frames from {r.camera_source}{filled}; t_s = 0 "
+              f"at the first (boot clock {r.t0_us} us)")
+    else:
+        print(f"camera: no camera_capture or camera_trigger; t_s = 0 at the log's start "
+              f"({r.t0_us} us)")
+    if r.video is None:
+        print(f"wrote {args.out}/truth.csv only (no --video): import the video with "
+              f"'vgraph import-video', then 'vgraph evaluate {args.out} ESTIMATES'")
+    else:
+        print(f"wrote {args.out}: {len(r.video.frames['frame'])} frames, truth.csv, "
+              f"{r.video.calibration_format} calibration, mount from {r.video.mount}")
+
+
 COMMANDS = {"estimate": _cmd_estimate, "evaluate": _cmd_evaluate, "align": _cmd_align,
             "compare": _cmd_compare, "simulate": _cmd_simulate, "suite": _cmd_suite,
             "scenarios": _cmd_scenarios, "demo": _cmd_demo, "track": _cmd_track,
-            "import-euroc": _cmd_import_euroc, "import-video": _cmd_import_video}
+            "import-euroc": _cmd_import_euroc, "import-video": _cmd_import_video,
+            "import-ulog": _cmd_import_ulog}
 
 
 def main(argv=None):
