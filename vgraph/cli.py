@@ -220,6 +220,27 @@ def build_parser():
     p.add_argument("--force", action="store_true",
                    help="replace an existing log in --out (its frames/, tracks, estimates)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("import-bag", help="turn a ROS 1 or ROS 2 bag's camera images (and its "
+                                          "gyro, as rate truth) into a log")
+    p.add_argument("path", metavar="BAG", help="ROS 1 .bag file or ROS 2 bag folder")
+    p.add_argument("--image-topic", required=True, metavar="T",
+                   help="sensor_msgs/Image (mono8, rgb8, bgr8, ...) or CompressedImage topic")
+    p.add_argument("--imu-topic", metavar="T",
+                   help="sensor_msgs/Imu topic: its gyro becomes truth.csv")
+    p.add_argument("--calib", metavar="FILE",
+                   help="calibration: OpenCV FileStorage YAML/XML, Kalibr camchain (its "
+                        "T_cam_imu also turns the gyro into body axes) or a vgraph "
+                        "camera.yaml (default: the bag's CameraInfo)")
+    p.add_argument("--mount", metavar="NAME",
+                   help="camera mount, as for import-video (default: the calibration's, else "
+                        "nose)")
+    p.add_argument("--camera", default="cam0", metavar="CAM",
+                   help="camera of a Kalibr camchain (default cam0)")
+    p.add_argument("--out", required=True, metavar="LOG")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing log in --out (its frames/, tracks, estimates)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
@@ -473,11 +494,31 @@ def _cmd_import_ulog(args):
               f"{r.video.calibration_format} calibration, mount from {r.video.mount}")
 
 
+def _cmd_import_bag(args):
+    from vgraph.datasets.rosbag import import_bag
+
+    r = import_bag(args.path, args.image_topic, args.out, imu_topic=args.imu_topic,
+                   calib=args.calib, mount=args.mount, camera=args.camera, force=args.force,
+                   progress=not args.quiet)
+    times = "header stamps" if r.time_source == "header" else "the bag's receive times " \
+        "(the images' header stamps are 0)"
+    print(f"ROS {r.ros_version} bag: {len(r.frames['frame'])} frames "
+          f"({r.image_type.split('/')[-1]}), times from {times}, {r.calibration} calibration, "
+          f"mount from {r.mount}")
+    if r.truth is not None:
+        axes = "rotated into body axes by Kalibr's T_cam_imu" if r.imu_axes != "taken as body" \
+            else "the IMU's axes taken as the body's (x nose, y right wing, z down)"
+        dropped = f", {r.n_imu_dropped} samples left out" if r.n_imu_dropped else ""
+        print(f"truth: {len(r.truth['t_s'])} gyro samples from {args.imu_topic}, {axes}"
+              f"{dropped}")
+    print(f"wrote {args.out}" + ("" if r.truth is not None else " (no --imu-topic: no truth)"))
+
+
 COMMANDS = {"estimate": _cmd_estimate, "evaluate": _cmd_evaluate, "align": _cmd_align,
             "compare": _cmd_compare, "simulate": _cmd_simulate, "suite": _cmd_suite,
             "scenarios": _cmd_scenarios, "demo": _cmd_demo, "track": _cmd_track,
             "import-euroc": _cmd_import_euroc, "import-video": _cmd_import_video,
-            "import-ulog": _cmd_import_ulog}
+            "import-ulog": _cmd_import_ulog, "import-bag": _cmd_import_bag}
 
 
 def main(argv=None):
