@@ -14,8 +14,10 @@ Wind angles (``alpha_rad``, ``beta_rad``), where the vanes were logged
     ``airflow_aoa`` ``aoa_rad`` and ``airflow_slip`` ``slip_rad`` (rad; rows with ``valid``
     false are left out), linearly interpolated to the rate times. Truth rows where a logged vane
     has no valid sample within :data:`MAX_GAP_INTERVALS` sample intervals on both sides are
-    dropped (``truth.csv`` holds no empty values). The vanes measure the local flow at their
-    mounting point, uncorrected for the rates' lever arm.
+    dropped (``truth.csv`` holds no empty values). They are taken as vgraph's alpha and beta
+    (alpha > 0 nose up into the flow, beta > 0 with the relative wind from the right): check a
+    vane's sign on the airframe. The vanes measure the local flow at their mounting point,
+    uncorrected for the rates' lever arm.
 Camera frame times, from the first of
     ``camera_capture`` and ``camera_trigger``: ``timestamp`` (the flight computer's boot clock,
     the truth's) and ``seq``. The frames are the images ``seq[0]``, ``seq[0] + 1``, ... up to
@@ -473,13 +475,16 @@ def import_ulog(path, out_dir, video=None, calib=None, mount=None, camera="cam0"
         Unreadable, truncated or corrupt ULog; no rate topic; with ``video``, no camera times,
         or as :func:`~vgraph.datasets.video.import_video` (frame count not the camera's).
     ValueError
-        ``video`` without ``calib`` or the reverse; ``out_dir`` holding files not a log's.
+        ``video`` without ``calib`` or the reverse, ``mount`` without ``video``; ``out_dir``
+        holding files not a log's.
     OSError
         ``out_dir`` not empty (without ``force``) or not writable.
     """
     if (video is None) != (calib is None):
         raise ValueError("--video and --calib go together: the calibration is the video's "
                          "camera")
+    if video is None and mount is not None:
+        raise ValueError("--mount is the video's camera mount: give it with --video")
     check_log_directory(out_dir, force=force)            # before any work
     path = os.fspath(path)
     result = ulog_truth(path)

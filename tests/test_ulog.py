@@ -336,6 +336,9 @@ def test_bad_files_and_missing_topics(tmp_path, capsys):
                                    "--calib", str(tmp_path / "calib.yaml"), "--out",
                                    str(tmp_path / "a")])
     assert "nocam.ulg: has no camera times" in err
+    err = _one_line_error(capsys, ["import-ulog", str(nocam), "--video", str(tmp_path),
+                                   "--out", str(tmp_path / "a")])
+    assert "--video and --calib go together" in err
     assert not (tmp_path / "a").exists()
 
 
