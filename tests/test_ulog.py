@@ -361,3 +361,33 @@ def test_interpolation_does_not_bridge_gaps():
     v, ok = interpolate_with_gaps([-1.0, 0.5, 2.0, 5.0, 10.5, 12.0], t, x, max_gap=1.5)
     assert ok.tolist() == [False, True, True, False, True, False]
     np.testing.assert_allclose(v[ok], [1.0, 4.0, 21.0])
+
+
+def test_appended_data_section_is_followed(tmp_path):
+    """A log whose first data section ends mid-message and goes on at an appended offset (the
+    flag bits' DATA_APPENDED; each section subscribes to its own topics): read in full, not
+    taken for a truncated file."""
+    w = UlogWriter()
+    w.format("vehicle_angular_velocity", FORMATS["vehicle_angular_velocity"])
+    w.format("camera_trigger", FORMATS["camera_trigger"])
+    w.subscribe("vehicle_angular_velocity", 0)
+    times = list(range(START_US, START_US + 200_000, 4000))
+    for t_us in times:
+        w.data(0, timestamp=t_us, timestamp_sample=t_us, xyz=[0.1, 0.2, 0.3])
+    w.buf += struct.pack("<HB", 60, ord("D")) + bytes(10)      # cut: 10 of its 60 bytes
+    offset = len(w.buf)
+    w.subscribe("camera_trigger", 1)
+    for k in range(4):
+        w.data(1, timestamp=START_US + 10_000 + 50_000 * k, seq=k)
+    # the flag bits message (the first after the header): incompat bit 0, the offset
+    w.buf[16 + 3:16 + 3 + 40] = bytes(8) + bytes([1]) + bytes(7) + struct.pack("<3Q", offset,
+                                                                               0, 0)
+    ulg = w.save(tmp_path / "appended.ulg")
+    r = import_ulog(ulg, tmp_path / "log")
+    np.testing.assert_allclose(r.truth["t_s"], (np.array(times) - START_US - 10_000) * 1e-6,
+                               atol=1e-12)
+    np.testing.assert_allclose(r.frame_times_s, [0.0, 0.05, 0.1, 0.15], atol=1e-12)
+    # without the flag the same bytes are a damaged file
+    w.buf[16 + 3:16 + 3 + 40] = bytes(40)
+    with pytest.raises(LogFormatError, match="appended.ulg"):
+        import_ulog(w.save(tmp_path / "appended.ulg"), tmp_path / "log2")
