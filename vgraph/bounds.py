@@ -199,7 +199,8 @@ def frame_truths(flows, table, truth):
     list of SimpleNamespace
         ``frame``, ``t_s``, ``mu``, ``nu``, ``inv_depth`` (true, of the flow's features found
         in the table), ``omega_body``, ``velocity_body``, ``dt_s`` (half the span of the
-        neighbouring frames: the central difference's step).
+        neighbouring frames: the central difference's step), ``central`` (False for the first
+        and last frame, whose flow is a one-sided difference).
     """
     key = table["frame"] * (1 << 32) + table["track_id"]
     t = np.array([f.t_s for f in flows])
@@ -217,8 +218,17 @@ def frame_truths(flows, table, truth):
         omega, V = _truth_at(truth, f.frame)
         out.append(SimpleNamespace(frame=f.frame, t_s=f.t_s, mu=table["mu"][j],
                                    nu=table["nu"][j], inv_depth=1.0 / table["depth_m"][j],
-                                   omega_body=omega, velocity_body=V, dt_s=dt))
+                                   omega_body=omega, velocity_body=V, dt_s=dt,
+                                   central=0 < i < len(flows) - 1))
     return out
+
+
+def _frame_noise(ft, sigma_px, focal):
+    """``(sigma_flow, sigma_position)`` of a frame: a one-sided difference (first, last
+    frame) has twice the central one's flow noise (its correlation with the position noise,
+    which shares a sample, is left out)."""
+    s_flow, s_pos = normalised_noise(sigma_px, focal, ft.dt_s)
+    return (s_flow if getattr(ft, "central", True) else 2.0 * s_flow), s_pos
 
 
 def log_crlb(truths, camera, sigma_px, errors_in_variables=True):
@@ -244,7 +254,7 @@ def log_crlb(truths, camera, sigma_px, errors_in_variables=True):
     R = camera.R_body_paper
     sig = np.full((len(truths), 5), np.nan)
     for k, ft in enumerate(truths):
-        s_flow, s_pos = normalised_noise(sigma_px, focal, ft.dt_s)
+        s_flow, s_pos = _frame_noise(ft, sigma_px, focal)
         if sigma_px <= 0:
             sig[k] = 0.0
             continue
@@ -313,7 +323,7 @@ def posterior_bound(truths, camera, sigma_px, params=None, errors_in_variables=T
         has_t.append(ok)
         if not ok:
             continue
-        s_flow, s_pos = normalised_noise(sigma_px, focal, ft.dt_s)
+        s_flow, s_pos = _frame_noise(ft, sigma_px, focal)
         lam = speed * ft.inv_depth
         md, nd = fm.optical_flow(ft.mu, ft.nu, omega_cam, V, 1.0 / ft.inv_depth)
         var = fisher.whitened_residual_variance(ft.mu, ft.nu, omega_cam, t, lam, s_flow,

@@ -8,7 +8,7 @@ from collections import Counter
 from vgraph import __version__
 from vgraph.argtypes import number_type
 from vgraph.datasets.observe import NOISE_KINDS
-from vgraph.frame import METHODS
+from vgraph.frame.solve import ALL_METHODS
 from vgraph.pipeline import MODES
 
 
@@ -44,8 +44,9 @@ def build_parser():
     p = sub.add_parser("estimate", help="estimate rates and wind angles from a log's tracks")
     p.add_argument("log", metavar="LOG", nargs="?",
                    help="log directory (camera.yaml, tracks.csv)")
-    p.add_argument("--method", choices=METHODS, default="j3",
-                   help="the paper's cost: j1, j2 (per frame only) or j3 (default)")
+    p.add_argument("--method", choices=ALL_METHODS, default="j3",
+                   help="the paper's cost: j1, j2 (per frame only) or j3 (default); mle: the "
+                        "per-frame maximum-likelihood solve (per frame only)")
     p.add_argument("--mode", choices=MODES, default="smoother",
                    help="frame: the paper's per-frame solve; smoother (default): offline factor "
                         "graph over the whole log; isam2: incremental; fixed-lag: causal "

@@ -37,8 +37,9 @@ def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_f
     ----------
     flows : list of FrameFlow
     camera : vgraph.datasets.camera.CameraModel
-    method : {"j1", "j2", "j3"}
-        The paper's cost. The factor-graph modes are built on J3.
+    method : {"j1", "j2", "j3", "mle"}
+        The paper's cost, or ``mle`` (:mod:`vgraph.frame.mle`, per frame). The factor-graph
+        modes are built on J3.
     mode : {"frame", "smoother", "isam2", "fixed-lag"}
         ``frame``: the paper's per-frame solve; the others: the J3 factor graph.
     lag_s : float

@@ -31,18 +31,22 @@ from vgraph.results import Status
 from .j1 import solve_j1
 from .j2 import solve_j2
 from .j3 import solve_j3
+from .mle import solve_mle
 from .options import frame_options
 from .parallax import fit_foe
 from .solution import FrameSolution
 from .uncertainty import add_uncertainty
 
 METHODS = ("j1", "j2", "j3")
+#: Every per-frame method: the paper's three and the maximum-likelihood solve
+#: (:mod:`vgraph.frame.mle`).
+ALL_METHODS = METHODS + ("mle",)
 #: Five unknowns (three rates, two direction parameters): at least five features.
 MIN_FEATURES = 5
 #: Per-frame feature budget :func:`solve_log` uses when the caller passes ``max_features=None``
 #: (None here: every feature); chosen by measurement: docs/tuning.md#per-frame-solvers.
 #: ``max_features="all"`` overrides it.
-DEFAULT_MAX_FEATURES = {"j1": 400, "j2": None, "j3": None}
+DEFAULT_MAX_FEATURES = {"j1": 400, "j2": None, "j3": None, "mle": None}
 
 
 def collinear(mu, nu):
@@ -81,12 +85,20 @@ def _finite_flow(flow):
 
 def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, options=None,
                         **overrides):
-    """Solve one frame with J1, J2 or J3; the full :class:`FrameSolution`.
+    """Solve one frame with J1, J2, J3 or the MLE; the full :class:`FrameSolution`.
 
     Parameters and options as :func:`solve_frame`.
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    return _solve_frame_details(flow, R_body_paper, method, trim_speed_m_s, options,
+                                **overrides)
+
+
+def _solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, options=None,
+                         dt_s=None, warm=None, **overrides):
+    """:func:`solve_frame_details`, with the MLE's frame interval ``dt_s`` and warm start
+    ``warm`` (:func:`vgraph.frame.mle.solve_mle`) that only :func:`solve_log` knows."""
+    if method not in ALL_METHODS:
+        raise ValueError(f"method must be one of {ALL_METHODS}, got {method!r}")
     options = frame_options(options, **overrides)
     R = np.asarray(R_body_paper, dtype=float)
     if not _is_rotation_cached(R):
@@ -111,6 +123,8 @@ def solve_frame_details(flow, R_body_paper, method, trim_speed_m_s=None, options
     if collinear(mu, nu):
         return FrameSolution(method, Status.COLLINEAR_FEATURES, n)
     A = rotational_flow_matrix(mu, nu)
+    if method == "mle":
+        return solve_mle(flow, A, R, options, dt_s=dt_s, warm=warm)
     if method == "j3":
         sol = solve_j3(flow, A, options)
     elif method == "j2":
@@ -158,7 +172,9 @@ def solve_frame(flow, R_body_paper, method, trim_speed_m_s=None, options=None, *
         The frame's features and flow, paper image axes. Non-finite features are dropped.
     R_body_paper : array, shape (3, 3)
         Paper camera axes in body axes (``vgraph.factors.frames.body_from_paper(R_body_camera)``).
-    method : {"j1", "j2", "j3"}
+    method : {"j1", "j2", "j3", "mle"}
+        ``mle``: :mod:`vgraph.frame.mle` (one frame alone: flow noise only, no warm start;
+        :func:`solve_log` gives it both).
     trim_speed_m_s : float, optional
         The assumed ``|V|`` of J1 and J2 (Eq. 35), m/s; unused by J3.
     options : FrameOptions, optional
@@ -215,7 +231,9 @@ def solve_log(flows, camera, method, max_features=None, progress=False, options=
     flows : iterable of FrameFlow
     camera : vgraph.datasets.camera.CameraModel
         Supplies ``R_body_paper`` and ``trim_speed_m_s``.
-    method : {"j1", "j2", "j3"}
+    method : {"j1", "j2", "j3", "mle"}
+        ``mle`` starts each frame also from the previous frame's solution and weighs the
+        position noise by the frame interval (:func:`vgraph.frame.mle.solve_mle`).
     max_features : int, "all" or None
         Per-frame feature budget (:func:`vgraph.feature_selection.select_features`); ``"all"``:
         every feature; None: ``options.max_features`` if that is set, else the method's
@@ -229,8 +247,8 @@ def solve_log(flows, camera, method, max_features=None, progress=False, options=
     -------
     list of FrameEstimate
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if method not in ALL_METHODS:
+        raise ValueError(f"method must be one of {ALL_METHODS}, got {method!r}")
     options = frame_options(options, **overrides)
     if max_features is None:
         max_features = options.max_features
@@ -245,6 +263,24 @@ def solve_log(flows, camera, method, max_features=None, progress=False, options=
     flows = list(flows)
     R = camera.R_body_paper
     out = []
+    if method == "mle":
+        return _solve_log_mle(flows, R, options, progress)
     for f in tqdm(flows, desc=f"{method} frames", disable=not progress, file=sys.stderr):
         out.append(solve_frame(f, R, method, camera.trim_speed_m_s, options))
+    return out
+
+
+def _solve_log_mle(flows, R, options, progress):
+    """:func:`solve_log` of the MLE: each frame warm-started from the last solved one, its
+    position noise weighed by its central difference's step (half its neighbours' span)."""
+    t = np.array([f.t_s for f in flows])
+    median_dt = float(np.median(np.diff(t))) if len(t) > 1 else None
+    out, warm = [], None
+    for k, f in enumerate(tqdm(flows, desc="mle frames", disable=not progress,
+                               file=sys.stderr)):
+        dt = 0.5 * (t[k + 1] - t[k - 1]) if 0 < k < len(t) - 1 else median_dt
+        sol = _solve_frame_details(f, R, "mle", None, options, dt_s=dt, warm=warm)
+        if sol.status in (Status.OK, Status.NO_PARALLAX):
+            warm = (sol.omega_cam, sol.t_solver)
+        out.append(sol.to_estimate(f.t_s))
     return out
