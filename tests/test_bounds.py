@@ -212,3 +212,57 @@ def test_noise_conversions():
     assert bounds.pixel_noise_std(0.5, "gaussian") == 0.5
     sf, sp = bounds.normalised_noise(0.3, 600.0, 1 / 30)
     assert sp == pytest.approx(5e-4) and sf == pytest.approx(5e-4 * 30 / np.sqrt(2))
+
+
+def _log_truths(n_frames=12, n_points=60, seed=1):
+    from vgraph.datasets.synthetic import make_synthetic_log
+    from vgraph.flow import log_flows
+
+    log = make_synthetic_log(n_frames=n_frames, n_points=n_points, seed=seed)
+    flows = log_flows(log)
+    return log, bounds.frame_truths(flows, bounds.scene_table_of_synthetic(log), log.truth)
+
+
+def test_frame_truths_from_the_scene():
+    """The scene table's positions are the noise-free tracks' (undistorted, paper axes) to
+    1e-9, its depths positive; every flow feature is found; interior frames central."""
+    from vgraph.factors.frames import paper_from_normalised_cv
+
+    log, truths = _log_truths()
+    tr = log.tracks
+    mu, nu = paper_from_normalised_cv(*log.camera.normalise(np.column_stack([tr["x_px"],
+                                                                              tr["y_px"]])))
+    table = bounds.scene_table_of_synthetic(log)
+    order = np.lexsort((tr["track_id"], tr["frame"]))
+    np.testing.assert_allclose(table["mu"], mu[order], atol=1e-9)
+    np.testing.assert_allclose(table["nu"], nu[order], atol=1e-9)
+    assert np.all(table["depth_m"] > 0)
+    assert all(len(ft.mu) == 60 for ft in truths)
+    assert [ft.central for ft in truths] == [False] + [True] * 10 + [False]
+
+
+def test_posterior_bound_without_priors_is_the_frame_bound():
+    """With walks too loose to matter (spectral densities 1e4), the graph's marginals at the
+    truth are the per-frame bounds (1e-3 relative, every frame and quantity); with the
+    smoother's own walks every sigma is at most the per-frame one and the rates' are lower on
+    average."""
+    from vgraph.graph import GraphParameters
+
+    log, truths = _log_truths()
+    loose = GraphParameters(rate_psd=1e4, direction_psd=1e4, initial_rate_sigma=1e3)
+    frame = bounds.log_crlb(truths, log.camera, 0.3)
+    post = bounds.posterior_bound(truths, log.camera, 0.3, params=loose)
+    np.testing.assert_allclose(post["sigma"], frame["sigma"], rtol=1e-3)
+    own = bounds.posterior_bound(truths, log.camera, 0.3)
+    assert np.all(own["sigma"] <= frame["sigma"] * (1 + 1e-9))
+    assert np.all(np.mean(own["sigma"][:, :3] / frame["sigma"][:, :3], axis=0) < 0.9)
+
+
+def test_bound_over_frames_takes_the_nearest_frames():
+    """RMS over the frames nearest the given times, non-finite bounds left out."""
+    b = {"t_s": np.array([0.0, 1.0, 2.0]),
+         "sigma": np.array([[1.0] * 5, [2.0] * 5, [np.inf] * 5])}
+    out = bounds.bound_over_frames(b, [np.array([0.1, 0.9])] * 3 + [np.array([1.9, 0.0])]
+                                   + [np.array([])])
+    np.testing.assert_allclose(out[:4], [np.sqrt(2.5)] * 3 + [1.0])
+    assert np.isnan(out[4])
