@@ -8,6 +8,10 @@ A run's log is made in four steps, each by the library's own generator:
 2. pixel noise, :func:`vgraph.datasets.observe.add_pixel_noise` with the run's seed;
 3. a random subset of tracks averaging ``features_per_frame`` per frame (seed + 1);
 4. outliers, :mod:`vgraph.datasets.contamination` (seeds + 2, + 3).
+
+The scene also gives every observation's true position and depth
+(:func:`vgraph.bounds.observation_table`), from which :func:`run_bounds` computes a run's
+Cramér-Rao bounds on the features its log keeps.
 """
 from dataclasses import replace
 
@@ -41,7 +45,8 @@ def _motion_functions(motion):
 
 
 def _scene(entry, duration_s):
-    """(camera, truth, noise-free tracks) of an entry at a log length, cached."""
+    """(camera, truth, noise-free tracks, observation table) of an entry at a log length,
+    cached (the table: :func:`vgraph.bounds.observation_table`)."""
     key = (entry.source, entry.definition, float(duration_s))
     if key in _scene_cache:
         return _scene_cache[key]
@@ -53,18 +58,24 @@ def _scene(entry, duration_s):
         fps = kw.pop("fps")
         log = make_synthetic_log(n_frames=int(round(duration_s * fps)) + 1, fps=fps,
                                  omega_body=omega, velocity_body=velocity, seed=0, **kw)
-        scene = (log.camera, log.truth, log.tracks)
+        from vgraph.bounds import scene_table_of_synthetic
+
+        scene = (log.camera, log.truth, log.tracks, scene_table_of_synthetic(log))
     else:
         from vgraph.datasets.observe import assign_track_ids
         from vgraph.datasets.simulate import simulate_scene
 
+        from vgraph.bounds import observation_table
+
         scenario = cut_scenario(entry.scenario, duration_s)
-        truth, _, obs = simulate_scene(scenario)
+        truth, city, obs = simulate_scene(scenario)
         tracks = {"frame": obs["frame"], "t_s": obs["t_s"],
                   "track_id": assign_track_ids(obs["frame"], obs["point"]),
                   "x_px": np.asarray(obs["x_px"], dtype=float),
                   "y_px": np.asarray(obs["y_px"], dtype=float)}
-        scene = (scenario.camera, truth, tracks)
+        table = observation_table(obs["frame"], tracks["track_id"], obs["point"], city.points,
+                                  truth, scenario.camera)
+        scene = (scenario.camera, truth, tracks, table)
     while len(_scene_cache) >= _SCENE_CACHE_SIZE:
         _scene_cache.pop(next(iter(_scene_cache)))
     _scene_cache[key] = scene
@@ -116,7 +127,7 @@ def build_log(entry, seed, duration_s):
     from vgraph.datasets.observe import add_pixel_noise
 
     seed = int(seed)
-    camera, truth, clean = _scene(entry, duration_s)
+    camera, truth, clean, _ = _scene(entry, duration_s)
     x, y = add_pixel_noise(clean["x_px"], clean["y_px"], entry.noise_px, kind=entry.noise_kind,
                            seed=seed)
     tracks = {**clean, "x_px": x, "y_px": y}
@@ -132,3 +143,48 @@ def build_log(entry, seed, duration_s):
         count = int(round(entry.gross_fraction * len(tracks["x_px"])))
         tracks, _ = gross_observations(tracks, count, entry.gross_offset_px, seed=seed + 3)
     return FlightLog(path=None, camera=camera, tracks=tracks, truth=truth)
+
+
+#: Bounds kept per process: every estimator of a run shares its log's.
+_BOUND_CACHE_SIZE = 4
+_bound_cache = {}
+
+
+def run_bounds(entry, seed, duration_s, log=None):
+    """The Cramér-Rao bounds of one run's log, cached per process.
+
+    The features are those of the run's flow (its noise, subset and outliers applied); each
+    one's true position and depth come from the scene (:func:`_scene`), so the bounds treat the
+    outlier tracks as good ones (a lower bound still). Noise: the entry's pixel noise std
+    (:func:`vgraph.bounds.pixel_noise_std`).
+
+    Parameters
+    ----------
+    entry : vgraph.suite.entries.SuiteEntry
+    seed : int
+    duration_s : float
+    log : vgraph.datasets.flightlog.FlightLog, optional
+        The run's log if built already (:func:`build_log`).
+
+    Returns
+    -------
+    dict
+        ``frame``: :func:`vgraph.bounds.log_crlb`; ``graph``:
+        :func:`vgraph.bounds.posterior_bound` (the smoother's default settings).
+    """
+    from vgraph import bounds
+    from vgraph.flow import log_flows
+
+    key = (entry.source, entry.definition, int(seed), float(duration_s))
+    if key in _bound_cache:
+        return _bound_cache[key]
+    log = build_log(entry, seed, duration_s) if log is None else log
+    table = _scene(entry, duration_s)[3]
+    truths = bounds.frame_truths(log_flows(log), table, log.truth)
+    sigma_px = bounds.pixel_noise_std(entry.noise_px, entry.noise_kind)
+    out = {"frame": bounds.log_crlb(truths, log.camera, sigma_px),
+           "graph": bounds.posterior_bound(truths, log.camera, sigma_px)}
+    while len(_bound_cache) >= _BOUND_CACHE_SIZE:
+        _bound_cache.pop(next(iter(_bound_cache)))
+    _bound_cache[key] = out
+    return out

@@ -2,9 +2,12 @@
 
 One *run* is one estimator on one seed of one entry: :func:`run_task` builds the log
 (:func:`vgraph.suite.logs.build_log`), runs the estimator (:func:`vgraph.compare.compare`:
-vgraph's estimators and the OpenCV five-point peer, timed in CPU seconds of the worker's
-thread, flow from tracks excluded) and scores it (:func:`vgraph.evaluate.evaluate`), and
-returns one row per quantity. The same function runs in-process (``dispatch="serial"``) or on
+vgraph's estimators and the OpenCV five-point peer; the per-frame MLE through
+:func:`vgraph.pipeline.run_estimators`; timed in CPU seconds of the worker's thread, flow from
+tracks excluded) and scores it (:func:`vgraph.evaluate.evaluate`) beside its Cramér-Rao bound
+(``crlb``: the RMS over the frames scored of the per-frame bound for per-frame estimators,
+of the graph's posterior bound for the factor-graph modes, :func:`vgraph.suite.logs.run_bounds`),
+and returns one row per quantity. The same function runs in-process (``dispatch="serial"``) or on
 Dask workers: a :class:`distributed.LocalCluster` of processes by default, or any
 :class:`distributed.Client` (``--scheduler tcp://HOST:PORT``), submitted the same way.
 
@@ -30,8 +33,9 @@ from vgraph.datasets.csv_tables import LogFormatError, read_text, replace_file
 #: row's ``unit`` (SI: rad/s for p, q, r, rad for alpha, beta); ``z_rms`` (RMS of error/sigma)
 #: and ``within_3sigma`` (a fraction) are unitless; ``frames`` counts the frames giving the
 #: quantity, ``frames_total`` the log's; ``cpu_s`` is the estimator's CPU time, s; ``log_s``
-#: the log's length, s; ``definition`` the entry's content hash. ``crlb`` is empty (not yet
-#: computed).
+#: the log's length, s; ``definition`` the entry's content hash. ``crlb``: the RMS of the
+#: bound's sigma over the frames that give the quantity (empty where no frame has a finite
+#: bound).
 COLUMNS = ("scenario", "seed", "estimator", "quantity", "unit", "rms", "bias", "std", "crlb",
            "z_rms", "within_3sigma", "frames", "frames_total", "cpu_s", "log_s", "definition",
            "status")
@@ -43,20 +47,29 @@ RESULTS_FILE = "results.csv"
 SUMMARY_FILE = "summary.md"
 
 
+#: vgraph's estimators the suite runs beside :data:`vgraph.compare.METHOD_NAMES`:
+#: (label, method, mode) of :func:`vgraph.pipeline.run_estimators`.
+EXTRA_ESTIMATORS = {"mle": ("MLE", "mle", "frame")}
+#: The estimators scored against the graph's posterior bound (the others: per frame).
+GRAPH_ESTIMATORS = ("smoother", "isam2", "fixed-lag")
+
+
 def estimator_names():
-    """Every estimator the suite can run (vgraph's and the OpenCV peers), in order."""
+    """Every estimator the suite can run (vgraph's, the OpenCV peers, the MLE), in order."""
     from vgraph.compare import METHOD_NAMES
 
-    return METHOD_NAMES
+    return tuple(METHOD_NAMES) + tuple(m for m in EXTRA_ESTIMATORS if m not in METHOD_NAMES)
 
 
 def default_estimators(quick=False):
     """Default estimators: every one but the peer's LMEDS variant; under ``quick`` those of
-    ``vgraph compare`` (J1 and iSAM2, the slowest, left out)."""
+    ``vgraph compare`` (J1 and iSAM2, the slowest, left out) and the MLE, the per-frame
+    baseline."""
     from vgraph.compare import DEFAULT_METHODS
 
     if quick:
-        return tuple(DEFAULT_METHODS)
+        return tuple(DEFAULT_METHODS) + tuple(m for m in EXTRA_ESTIMATORS
+                                              if m not in DEFAULT_METHODS)
     return tuple(m for m in estimator_names() if m != "five-point-lmeds")
 
 
@@ -86,9 +99,9 @@ def _clean_message(text):
     return text.replace(",", ";").replace('"', "'")[:300]
 
 
-def _rows(task, status, errors=None, frames_total=0, cpu_s=math.nan):
+def _rows(task, status, errors=None, frames_total=0, cpu_s=math.nan, crlb=None):
     rows = []
-    for q in QUANTITY_NAMES:
+    for i, q in enumerate(QUANTITY_NAMES):
         e = (errors or {}).get(q)
         present = bool(e and e["present"])
         rows.append({
@@ -97,7 +110,7 @@ def _rows(task, status, errors=None, frames_total=0, cpu_s=math.nan):
             "rms": e["rms"] if present else math.nan,
             "bias": e["mean"] if present else math.nan,
             "std": e["std"] if present else math.nan,
-            "crlb": math.nan,
+            "crlb": float(crlb[i]) if crlb is not None else math.nan,
             "z_rms": e["z_rms"] if present else math.nan,
             "within_3sigma": e["within_3sigma"] if present else math.nan,
             "frames": int(e["n"]) if present else 0, "frames_total": int(frames_total),
@@ -126,19 +139,45 @@ def run_task(task):
     list of dict
         One row per quantity (:data:`COLUMNS`), SI units.
     """
-    from vgraph.compare import compare
     from vgraph.suite.logs import build_log
 
     try:
         log = build_log(task.entry, task.seed, task.duration_s)
         # The worker's thread: Dask threads share one process's CPU clock.
-        result = compare(log, (task.estimator,), clock=time.thread_time)[task.estimator]
-        n = len(np.asarray(result.estimates["t_s"]))
-        return _rows(task, "ok", result.errors, frames_total=n, cpu_s=result.seconds)
+        estimates, errors, seconds = _run_estimator(log, task.estimator, time.thread_time)
+        n = len(np.asarray(estimates["t_s"]))
+        crlb = _crlb(task, log, estimates)
+        return _rows(task, "ok", errors, frames_total=n, cpu_s=seconds, crlb=crlb)
     except Exception as exc:     # a failing run is recorded, not raised: the suite goes on
         if os.environ.get("VGRAPH_SUITE_DEBUG"):
             traceback.print_exc()
         return error_rows(task, exc)
+
+
+def _run_estimator(log, name, clock):
+    """(estimates, evaluation, CPU s) of one estimator on a log."""
+    from vgraph.compare import METHOD_NAMES, compare
+
+    if name in METHOD_NAMES:
+        result = compare(log, (name,), clock=clock)[name]
+        return result.estimates, result.errors, result.seconds
+    from vgraph.evaluate import evaluate
+    from vgraph.pipeline import run_estimators
+
+    run = run_estimators(log, [EXTRA_ESTIMATORS[name]], clock=clock)[EXTRA_ESTIMATORS[name][0]]
+    return run.estimates, evaluate(run.estimates, log.truth), run.seconds
+
+
+def _crlb(task, log, estimates):
+    """Per quantity, the RMS of the run's bound over the frames its estimates score."""
+    from vgraph.bounds import QUANTITIES, bound_over_frames
+    from vgraph.evaluate import associate
+    from vgraph.suite.logs import run_bounds
+
+    bound = run_bounds(task.entry, task.seed, task.duration_s, log)
+    pairs = associate(estimates, log.truth)
+    kind = "graph" if task.estimator in GRAPH_ESTIMATORS else "frame"
+    return bound_over_frames(bound[kind], [pairs[q]["t_s"] for q in QUANTITIES])
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,5 +1,10 @@
 """``summary.md``: per entry, estimator and quantity, means across seeds with 95% intervals.
 
+Beside the errors, the Cramér-Rao bound (``crlb``, :mod:`vgraph.bounds`) and the efficiency
+``RMS / CRLB`` of each seed (1: the estimator reaches the bound; below 1 only by luck, bias
+towards the truth or information the bound's model lacks, e.g. the smoother's long-baseline
+chords for alpha and beta).
+
 The interval of a mean over ``n`` seeds is ``mean +- t(0.975, n - 1) s / sqrt(n)`` with ``s``
 the sample standard deviation (ddof 1) and ``t`` Student's quantile: the seeds are ``n``
 independent draws of the noise and outliers, and ``n`` is small (2 seeds: t = 12.7).
@@ -78,8 +83,9 @@ def summarize(rows):
     -------
     list of dict
         ``scenario``, ``estimator``, ``quantity``, ``unit``, ``seeds`` (ok runs), ``failed``,
-        and ``(mean, half-width, n)`` of ``rms``, ``bias``, ``z_rms``, ``within_3sigma``,
-        ``frames``, ``cpu_s`` across the ok seeds (SI units).
+        and ``(mean, half-width, n)`` of ``rms``, ``bias``, ``crlb``, ``efficiency`` (each
+        seed's ``rms / crlb``), ``z_rms``, ``within_3sigma``, ``frames``, ``cpu_s`` across the
+        ok seeds (SI units).
     """
     groups = {}
     for row in rows:
@@ -90,10 +96,36 @@ def summarize(rows):
         entry = {"scenario": scenario, "estimator": estimator, "quantity": quantity,
                  "unit": members[0]["unit"], "seeds": len(ok),
                  "failed": len(members) - len(ok)}
-        for key in ("rms", "bias", "z_rms", "within_3sigma", "frames", "cpu_s"):
+        for key in ("rms", "bias", "crlb", "z_rms", "within_3sigma", "frames", "cpu_s"):
             entry[key] = mean_interval([r[key] for r in ok])
+        entry["efficiency"] = mean_interval([_efficiency(r) for r in ok])
         out.append(entry)
     return out
+
+
+def _efficiency(row):
+    """``rms / crlb`` of a row; NaN without a positive finite bound."""
+    crlb = row.get("crlb", math.nan)
+    if not (np.isfinite(crlb) and crlb > 0 and np.isfinite(row["rms"])):
+        return math.nan
+    return row["rms"] / crlb
+
+
+def format_efficiency(groups):
+    """Lines of the efficiency table: per entry and estimator, ``RMS / CRLB`` of each quantity
+    (mean ± 95% half-width across seeds)."""
+    lines = ["## Efficiency: RMS / CRLB", "",
+             "Per-frame estimators against the per-frame bound, the factor graph against its "
+             "posterior bound (stage one's model: its alpha and beta lack the chords).", "",
+             "| entry | estimator | p | q | r | alpha | beta |", "|---|---|---|---|---|---|---|"]
+    cells = {}
+    for g in groups:
+        cells.setdefault((g["scenario"], g["estimator"]), {})[g["quantity"]] = g
+    for (scenario, estimator), by_q in cells.items():
+        values = [_cell(*by_q[q]["efficiency"][:2], 1.0, 2) if q in by_q else "-"
+                  for q in ("p", "q", "r", "alpha", "beta")]
+        lines.append(f"| {scenario} | {estimator} | " + " | ".join(values) + " |")
+    return lines
 
 
 def format_overview(groups):
@@ -128,23 +160,26 @@ def format_summary(rows, quick=False):
              "n - 1 degrees of freedom: t = 12.7 for 2 seeds, 4.30 for 3); rates in deg/s, "
              "angles in deg. `z_rms`: RMS of error / the estimate's sigma (1 when the sigmas "
              "are honest); `in 3σ`: share of frames within 3 sigma; `frames`: frames giving "
-             "the quantity, and CPU, the estimator's seconds per run, are means. `crlb` is "
-             "not computed yet.",
+             "the quantity, and CPU, the estimator's seconds per run, are means. `CRLB`: the "
+             "RMS over those frames of the Cramér-Rao bound's sigma (Gaussian noise of the "
+             "entry's pixel-noise variance, flow and position noise; outlier tracks counted "
+             "as good ones), `eff`: RMS / CRLB per seed.",
              ""]
     by_scenario = {}
     for g in groups:
         by_scenario.setdefault(g["scenario"], []).append(g)
-    lines += format_overview(groups) + [""]
+    lines += format_overview(groups) + [""] + format_efficiency(groups) + [""]
     for scenario, members in by_scenario.items():
         lines += [f"## {scenario}", "",
-                  "| estimator | quantity | seeds | RMS | bias | z_rms | in 3σ % | frames | "
-                  "CPU s |", "|---|---|---|---|---|---|---|---|---|"]
+                  "| estimator | quantity | seeds | RMS | CRLB | eff | bias | z_rms | in 3σ % | "
+                  "frames | CPU s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
         for g in members:
             factor = 180.0 / math.pi
             seeds_text = f"{g['seeds']}" + (f" ({g['failed']} failed)" if g["failed"] else "")
             lines.append(
                 f"| {g['estimator']} | {g['quantity']} | {seeds_text} | "
-                f"{_cell(*g['rms'][:2], factor, 3)} | {_cell(*g['bias'][:2], factor, 3)} | "
+                f"{_cell(*g['rms'][:2], factor, 3)} | {_cell(*g['crlb'][:2], factor, 3)} | "
+                f"{_cell(*g['efficiency'][:2], 1.0, 2)} | {_cell(*g['bias'][:2], factor, 3)} | "
                 f"{_cell(*g['z_rms'][:2], 1.0, 2)} | "
                 f"{_cell(*g['within_3sigma'][:2], 100.0, 0)} | "
                 f"{_cell(g['frames'][0], math.nan, 1.0, 0)} | "
