@@ -16,7 +16,10 @@ each: Eq. 38 is linear in them), the grid's cost computed with every feature's d
 FOE floored smoothly at :data:`GRID_SOFT_RADIUS` so that no grid point falls into a valley;
 Levenberg-Marquardt on the exact cost from each start, the lowest kept. Sigmas: the inverse
 Hessian (Gauss-Newton) times the residuals' variance, with the frame's direction information
-corrected for noise as the other solvers do (:func:`vgraph.frame.uncertainty.wind_sigma_bound`).
+corrected for noise as the other solvers do (:func:`vgraph.frame.uncertainty.wind_sigma_bound`),
+and no smaller than the difference to another start's end whose cost is within
+:data:`AMBIGUITY_CHI2` of the minimum's (two equally likely solutions: the frame does not
+choose between them).
 """
 import math
 
@@ -46,6 +49,9 @@ GRID_SOFT_RADIUS = 0.05
 MLE_PASSES = 2
 #: Iterations a grid start is probed for before it must beat the best so far.
 MLE_PROBE_ITER = 20
+#: A start ending within this many units of chi-square (cost / sigma_flow^2) of the best is
+#: an equally likely solution: the difference between the two counts into the sigmas.
+AMBIGUITY_CHI2 = 4.0
 
 
 def _hemisphere(n):
@@ -168,16 +174,18 @@ def solve_mle(flow, A, R_body_paper, options, dt_s=None, warm=None):
     # than the best so far: grid starts in the valleys' floors creep along them slowly
     w = feature_weights(mu, nu, md, nd, *starts[0], A, ratio)
     probe = {**lm, "max_iter": min(MLE_PROBE_ITER, lm["max_iter"])}
-    best, n_iter = None, 0
+    best, n_iter, ends = None, 0, []
     for i, (omega0, t0) in enumerate(starts):
         out = _lm_from(mu, nu, md, nd, A, omega0, t0, w, lm if i == 0 else probe)
         n_iter += out[2].n_iter
         if i and not out[2].converged and out[2].cost < best[2].cost:
             out = _lm_from(mu, nu, md, nd, A, out[0], out[1], w, lm)
             n_iter += out[2].n_iter
+        ends.append(out)
         if best is None or (out[2].converged, -out[2].cost) > (best[2].converged,
                                                                -best[2].cost):
-            best = out
+            best, best_i = out, i
+    best_cost = best[2].cost
     # each feature's noise depends on the solution: reweighted there, solved again
     for _ in range(MLE_PASSES - 1 if ratio else 0):
         w = feature_weights(mu, nu, md, nd, best[0], best[1], A, ratio)
@@ -210,6 +218,16 @@ def solve_mle(flow, A, R_body_paper, options, dt_s=None, warm=None):
     cov = Jw @ C[3:, 3:] @ Jw.T
     sol.cov_wind = cov
     sig = np.sqrt(np.clip(cov.diagonal(), 0.0, None))
+    # another start that ended within AMBIGUITY_CHI2 of the minimum's cost (its cost at most
+    # that of its own minimum) is as likely: the spread between them is part of the error
+    angles = np.array(wind_angles_from_velocity(R @ t))
+    for i, other in enumerate(ends):
+        if i == best_i or not other[2].cost - best_cost <= AMBIGUITY_CHI2 * s2:
+            continue
+        t_o = sign_by_expansion(mu, nu, md, nd, other[0], other[1], A)
+        d = np.array(wind_angles_from_velocity(R @ t_o)) - angles
+        sig = np.maximum(sig, np.abs((d + np.pi) % (2.0 * np.pi) - np.pi))
+        sol.sigma_omega = np.maximum(sol.sigma_omega, np.abs(R @ (other[0] - omega)))
     mu_T, nu_T, _ = translational_flow_estimate(mu, nu, md, nd, omega, A)
     # the Hessian counts the noise in the translational flow as direction information: the
     # noise-corrected information bound backs it (infinite where parallax is noise alone)
