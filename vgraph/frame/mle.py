@@ -1,7 +1,8 @@
 """The per-frame maximum-likelihood solve (``--mode frame --method mle``).
 
 Not one of the paper's costs: the baseline a factor graph is compared with. Per frame it
-minimises the whitened Eq. 38 (each feature's flow across the ray from the FOE, the depths
+minimises, over the directions an aircraft flies (within :data:`MAX_OFF_NOSE_RAD` of the body
+x axis), the whitened Eq. 38 (each feature's flow across the ray from the FOE, the depths
 eliminated exactly: :mod:`vgraph.frame.j1`'s reduced cost) with each feature weighed by its own
 noise: the flow's (``sigma_flow``) plus the position's (``sigma_position = sqrt(2) dt
 sigma_flow`` for central differences), which enters through the rotational flow and the
@@ -11,7 +12,7 @@ it is fixed by the frame interval; the overall level is estimated from the resid
 
 The whitened cost has narrow valleys where the FOE crosses a feature. The global minimum is
 searched from the previous frame's solution (``warm``) and from the local minima of a coarse
-grid of directions over the whole hemisphere (:data:`MLE_GRID`, the rates solved linearly for
+grid of directions over that cone (:data:`MLE_GRID`, the rates solved linearly for
 each: Eq. 38 is linear in them), the grid's cost computed with every feature's distance to the
 FOE floored smoothly at :data:`GRID_SOFT_RADIUS` so that no grid point falls into a valley;
 Levenberg-Marquardt on the exact cost from each start, the lowest kept. Sigmas: the inverse
@@ -37,9 +38,17 @@ from .residuals import residual_function
 from .solution import FrameSolution
 from .uncertainty import wind_angle_jacobian, wind_sigma_bound
 
-#: Directions of the coarse grid over the hemisphere ``t3 >= 0`` (``t`` and ``-t`` have one
-#: cost): a Fibonacci spiral, ~8 deg apart.
-MLE_GRID_SIZE = 300
+#: Largest angle between the translation direction and the body x axis (either sign), rad:
+#: the MLE is that of the directions an aircraft flies (|alpha|, |beta| up to 30 deg together
+#: reach 41 deg). Outside it, with a narrow field of view, a direction across the view lets
+#: the features' free depths absorb the rotational flow of a rate (the rate-translation
+#: ambiguity): without parallax that is where the unconstrained minimum lies.
+MAX_OFF_NOSE_RAD = float(np.deg2rad(45.0))
+#: The cone's wall: a residual row of the angle beyond it over this (rad), against the flow
+#: residuals' 1/s: far steeper than any valley of the cost.
+CONE_WALL_RAD = 1e-3
+#: Directions of the coarse grid over the cone (body axes): a Fibonacci spiral, ~5 deg apart.
+MLE_GRID_SIZE = 240
 #: Grid starts (its lowest local minima) besides the warm start.
 MLE_STARTS = 3
 #: Distance to the FOE, normalised image units (~3 deg), below which the grid's cost stops
@@ -54,21 +63,22 @@ MLE_PROBE_ITER = 20
 AMBIGUITY_CHI2 = 4.0
 
 
-def _hemisphere(n):
+def _cap(n, max_angle):
+    """``n`` unit vectors spread evenly over the cap within ``max_angle`` of body x."""
     i = np.arange(n) + 0.5
-    z = i / n
+    c = 1.0 - (1.0 - math.cos(max_angle)) * i / n
     phi = i * math.pi * (3.0 - math.sqrt(5.0))
-    r = np.sqrt(1.0 - z * z)
-    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+    r = np.sqrt(1.0 - c * c)
+    return np.column_stack([c, r * np.cos(phi), r * np.sin(phi)])
 
 
-#: The grid (K, 3), unit directions, paper camera axes.
-MLE_GRID = _hemisphere(MLE_GRID_SIZE)
-#: Each grid direction's 6 nearest (``t`` and ``-t`` alike), for its local minima.
-_NEIGHBOURS = np.argsort(-np.abs(MLE_GRID @ MLE_GRID.T), axis=1)[:, 1:7]
+#: The grid (K, 3), unit directions, body axes (camera axes: ``MLE_GRID @ R_body_paper``).
+MLE_GRID = _cap(MLE_GRID_SIZE, MAX_OFF_NOSE_RAD)
+#: Each grid direction's 6 nearest, for its local minima.
+_NEIGHBOURS = np.argsort(-(MLE_GRID @ MLE_GRID.T), axis=1)[:, 1:7]
 
 
-def grid_costs(mu, nu, md, nd, A, T=MLE_GRID, weights=None, soft=GRID_SOFT_RADIUS):
+def grid_costs(mu, nu, md, nd, A, T, weights=None, soft=GRID_SOFT_RADIUS):
     """Best rates and softened whitened cost for each direction of ``T`` (K, 3).
 
     ``weights`` (N,): ``1 / sigma_i`` relative (default 1). Returns ``omega`` (K, 3), rad/s,
@@ -132,12 +142,41 @@ def _weighted(residual, w):
     return fn
 
 
-def _lm_from(mu, nu, md, nd, A, omega0, t0, w, lm):
-    """LM on the weighted whitened cost from ``(omega0, t0)`` with fixed weights ``w``:
-    ``(omega, t, res, residual, direction)``."""
+def off_nose(t, R):
+    """Angle (rad) between the camera-axis direction ``t`` (either sign) and body x."""
+    c = abs(float(R[0] @ t)) / math.sqrt(float(t @ t))
+    return math.acos(min(c, 1.0))
+
+
+def _with_cone(residual, direction, R):
+    """``residual`` and one more row: the wall of the cone :data:`MAX_OFF_NOSE_RAD`, zero
+    inside it, ``(angle - max) / CONE_WALL_RAD`` beyond."""
+    x_body = R[0]
+
+    def fn(x, jac):
+        e, J = residual(x, jac)
+        t, dt = direction(x[3:], jac)
+        c = float(x_body @ t)
+        angle = math.acos(min(abs(c), 1.0))
+        excess = max(angle - MAX_OFF_NOSE_RAD, 0.0)
+        e = np.append(e, excess / CONE_WALL_RAD)
+        if not jac:
+            return e, None
+        row = np.zeros(x.size)
+        if excess > 0.0:
+            row[3:] = -math.copysign(1.0, c) * (x_body @ dt) / (
+                math.sqrt(max(1.0 - c * c, 1e-300)) * CONE_WALL_RAD)
+        return e, np.vstack([J, row])
+    return fn
+
+
+def _lm_from(mu, nu, md, nd, A, omega0, t0, w, lm, R):
+    """LM on the weighted whitened cost, walled in by the cone, from ``(omega0, t0)`` with
+    fixed weights ``w``: ``(omega, t, res, residual, direction)``."""
     t0 = np.asarray(t0, float) / np.linalg.norm(t0)
     direction = _sphere_direction(t0)
-    residual = _weighted(residual_function(mu, nu, md, nd, direction, whiten=True, A=A), w)
+    residual = _with_cone(_weighted(residual_function(mu, nu, md, nd, direction, whiten=True,
+                                                      A=A), w), direction, R)
     with np.errstate(divide="ignore", invalid="ignore"):
         res = levenberg_marquardt(residual, np.concatenate([np.asarray(omega0, float),
                                                             np.zeros(2)]), **lm)
@@ -166,8 +205,9 @@ def solve_mle(flow, A, R_body_paper, options, dt_s=None, warm=None):
     R = np.asarray(R_body_paper, dtype=float)
     ratio = math.sqrt(2.0) * float(dt_s) if dt_s else 0.0
     lm = options.lm()
-    omega_g, cost_g = grid_costs(mu, nu, md, nd, A)
-    starts = [(omega_g[k], MLE_GRID[k]) for k in _grid_starts(cost_g, MLE_STARTS)]
+    T = MLE_GRID @ R
+    omega_g, cost_g = grid_costs(mu, nu, md, nd, A, T)
+    starts = [(omega_g[k], T[k]) for k in _grid_starts(cost_g, MLE_STARTS)]
     if warm is not None and np.isfinite(np.concatenate([warm[0], warm[1]])).all():
         starts.insert(0, (np.asarray(warm[0], float), np.asarray(warm[1], float)))
     # a start is probed for MLE_PROBE_ITER iterations and kept going only if it does better
@@ -176,10 +216,10 @@ def solve_mle(flow, A, R_body_paper, options, dt_s=None, warm=None):
     probe = {**lm, "max_iter": min(MLE_PROBE_ITER, lm["max_iter"])}
     best, n_iter, ends = None, 0, []
     for i, (omega0, t0) in enumerate(starts):
-        out = _lm_from(mu, nu, md, nd, A, omega0, t0, w, lm if i == 0 else probe)
+        out = _lm_from(mu, nu, md, nd, A, omega0, t0, w, lm if i == 0 else probe, R)
         n_iter += out[2].n_iter
         if i and not out[2].converged and out[2].cost < best[2].cost:
-            out = _lm_from(mu, nu, md, nd, A, out[0], out[1], w, lm)
+            out = _lm_from(mu, nu, md, nd, A, out[0], out[1], w, lm, R)
             n_iter += out[2].n_iter
         ends.append(out)
         if best is None or (out[2].converged, -out[2].cost) > (best[2].converged,
@@ -189,7 +229,7 @@ def solve_mle(flow, A, R_body_paper, options, dt_s=None, warm=None):
     # each feature's noise depends on the solution: reweighted there, solved again
     for _ in range(MLE_PASSES - 1 if ratio else 0):
         w = feature_weights(mu, nu, md, nd, best[0], best[1], A, ratio)
-        best = _lm_from(mu, nu, md, nd, A, best[0], best[1], w, lm)
+        best = _lm_from(mu, nu, md, nd, A, best[0], best[1], w, lm, R)
         n_iter += best[2].n_iter
     omega, t, res, residual, direction = best
     res.n_iter = n_iter
@@ -200,6 +240,7 @@ def solve_mle(flow, A, R_body_paper, options, dt_s=None, warm=None):
                         omega_cam=omega, t_solver=t, t_cam=t, cost=res.cost,
                         converged=res.converged, n_iter=res.n_iter, omega_body=R @ omega)
     e, J = residual(res.x, True)
+    e = e[:-1]                                       # the cone's wall row: not a residual
     dof = n - 5
     s2 = float(e @ e) / dof if dof > 0 else np.nan   # sigma_flow^2 (weights are relative)
     sol.sigma_flow = math.sqrt(s2) if np.isfinite(s2) else np.nan
@@ -235,6 +276,10 @@ def solve_mle(flow, A, R_body_paper, options, dt_s=None, warm=None):
         sig = np.maximum(sig, wind_sigma_bound(mu, nu, mu_T, nu_T, omega, t, R, s2, A))
     sig[~np.isfinite(sig)] = np.inf
     sol.sigma_alpha, sol.sigma_beta = (float(x) for x in sig)
+    # a minimum on the cone's wall is held there by the wall, not by the data
+    on_wall = off_nose(t, R) > MAX_OFF_NOSE_RAD + 0.1 * CONE_WALL_RAD
+    if on_wall:
+        sol.sigma_alpha = sol.sigma_beta = np.inf
     placed = max(sol.sigma_alpha, sol.sigma_beta) <= options.max_wind_sigma_rad
     if not (placed and (R @ t)[0] > 0):
         sol.status = Status.NO_PARALLAX if sol.status == Status.OK else sol.status
