@@ -6,11 +6,13 @@ frames (the per-frame CRLB for J3 and the MLE, the graph's posterior bound for t
 :mod:`vgraph.bounds`), the efficiency RMS / CRLB, RMS(error / sigma) and the frames; and the
 estimator's CPU seconds (one process). Logs, built as the suite builds them
 (:func:`vgraph.suite.logs.build_log`): the noisy paper flight (20 s, 0.5 px uniform, seed 1)
-and the suite's far scene (``far-only``: points 1.5-6 km, 3 s, 0.5 px uniform).
+and the suite's far scene (``far-only``: points 1.5-6 km, 3 s, 0.5 px uniform); also
+``near`` (:data:`NEAR`: a synthetic 3 s log, 150 points at 30-300 m, steady rates, 0.5 px
+gaussian), where the per-frame bound can be reached.
 
 Usage::
 
-    python benchmarks/bench_bounds.py [--logs paper,far-only] [--seed 1]
+    python benchmarks/bench_bounds.py [--logs paper,far-only,near] [--seed 1]
         [--estimators j3,mle,smoother]
 """
 import argparse
@@ -26,13 +28,19 @@ from vgraph.suite.runner import GRAPH_ESTIMATORS, _run_estimator
 
 #: The noisy paper flight as a suite entry (the demo's Table 2 log).
 PAPER = {"name": "paper", "duration_s": 20.0, "base": "paper", "noise": {"px": 0.5}}
+#: A near synthetic scene with steady rates.
+NEAR = {"name": "near", "duration_s": 3.0, "base": "synthetic",
+        "synthetic": {"n_points": 150, "depth_range_m": [30.0, 300.0], "speed_m_s": 100.0,
+                      "alpha_deg": 3.4, "beta_deg": 1.7, "rates_deg_s": [17.2, 5.7, -2.9]},
+        "noise": {"px": 0.5, "kind": "gaussian"}}
 
 
 def entries(names):
-    """Suite entries by name: ``paper`` (:data:`PAPER`) or a shipped suite entry."""
+    """Suite entries by name: ``paper`` (:data:`PAPER`), ``near`` (:data:`NEAR`) or a shipped
+    suite entry."""
     for name in names:
-        if name == "paper":
-            yield entry_from_dict(PAPER, source="bench_bounds.py")
+        if name in ("paper", "near"):
+            yield entry_from_dict(PAPER if name == "paper" else NEAR, source="bench_bounds.py")
         else:
             yield load_suite([name])[0]
 
@@ -62,7 +70,7 @@ def run(entry, seed, estimators):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--logs", default="paper,far-only")
+    ap.add_argument("--logs", default="paper,far-only,near")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--estimators", default="j3,mle,smoother")
     args = ap.parse_args(argv)

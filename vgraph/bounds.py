@@ -118,9 +118,9 @@ def _inverse_or_inf(info):
 
 
 def _partial_bound(info, R):
-    """Rates' bound where the direction block is undetermined: rates' own information after
-    the direction is eliminated cannot be formed, so the bound is that with the direction
-    known (smaller, still a bound) if the rate block is regular; angles inf."""
+    """Bounds where the direction is undetermined: the angles inf, the rates' that of the
+    direction known (``info[:3, :3]^-1``: exact when the translational flow is nil, as the
+    blocks then decouple; lower, so still a bound, otherwise)."""
     out = np.full(5, np.inf)
     C = _inverse_or_inf(info[:3, :3])
     if np.isfinite(C).all():
