@@ -192,7 +192,7 @@ def frame_truths(flows, table, truth):
     table : dict
         :func:`observation_table`.
     truth : table
-        One row per frame number.
+        One row per frame number (row ``k`` at frame ``k``'s time, else ``ValueError``).
 
     Returns
     -------
@@ -204,6 +204,11 @@ def frame_truths(flows, table, truth):
     """
     key = table["frame"] * (1 << 32) + table["track_id"]
     t = np.array([f.t_s for f in flows])
+    t_truth = np.asarray(truth["t_s"], dtype=float)
+    frames = np.array([f.frame for f in flows], dtype=int)
+    if len(frames) and (frames.max() >= len(t_truth)
+                        or not np.allclose(t_truth[frames], t, rtol=0.0, atol=1e-6)):
+        raise ValueError("truth must have one row per frame number, at the frames' times")
     out = []
     for i, f in enumerate(flows):
         want = f.frame * (1 << 32) + f.track_id
