@@ -46,7 +46,7 @@ def test_pair_chord_recovers_the_chord_and_corrects_the_rotation(exact_log):
     # start 0.5 deg off in rotation and 5 deg off in the chord
     Q0 = Q_true @ gtsam.Rot3.Expmap(np.deg2rad([0.3, -0.4, 0.1])).matrix()
     c0 = gtsam.Rot3.Expmap(np.deg2rad([3.0, 4.0, 0.0])).matrix() @ chord
-    c, cov, delta = pair_chord(_rays(log, i, ids), _rays(log, j, ids), Q0, c0, 1e-4, None, 2.0)
+    c, cov, delta, _ = pair_chord(_rays(log, i, ids), _rays(log, j, ids), Q0, c0, 1e-4, None, 2.0)
     assert np.degrees(np.arccos(min(1.0, c @ chord))) < 1e-4
     Q = Q0 @ gtsam.Rot3.Expmap(delta).matrix()
     assert np.linalg.norm(gtsam.Rot3.Logmap(gtsam.Rot3(Q_true.T @ Q))) < 1e-7

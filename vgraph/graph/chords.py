@@ -97,6 +97,9 @@ def pair_chord(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
         Its covariance in ``tangent_basis(c)``, rotation correction marginalised, rad^2.
     delta : array, shape (3,)
         The rotation correction, ``Q Exp(delta)``, rad.
+    cov_delta : array, shape (3, 3)
+        Its covariance with the chord marginalised out (camera j axes), rad^2: the pair's
+        relative rotation as a measurement free of the rates.
     """
     I3, zero = np.eye(3), np.zeros(3)
     delta, c = np.zeros(3), c0 / np.linalg.norm(c0)
@@ -119,9 +122,9 @@ def pair_chord(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
         c /= np.linalg.norm(c)
         if np.linalg.norm(dx) < 1e-7 * sigma_bearing:
             break
-    cov = np.linalg.inv(H)[3:, 3:]
+    C = np.linalg.inv(H)
     # the last step moved c: express the covariance in the basis at c (first order: the same)
-    return c, cov, delta
+    return c, C[3:, 3:], delta, C[:3, :3]
 
 
 @dataclass(frozen=True)
@@ -131,9 +134,11 @@ class Chord:
     ``c`` (3,) unit chord and ``basis`` (3, 2) its tangent basis, camera axes of frame ``i``;
     ``cov`` (2, 2) covariance in that basis, rad^2; ``M`` (j - i + 1, 3, 3): frame ``m``'s body
     velocity direction times ``M[m - i]`` is its trapezoid share of the chord, camera i axes;
-    ``Q`` (3, 3): camera i from camera j, corrected by the solve; ``sigma_bearing``: ray noise,
-    rad. The last two let a track's rays be tested against the chord
-    (:func:`chord_residuals`).
+    ``Q`` (3, 3): camera i from camera j, corrected by the solve, and ``cov_Q`` (3, 3) its
+    covariance (right perturbation, camera j axes, rad^2; inflated as ``cov``);
+    ``sigma_bearing``: ray noise, rad. ``Q`` and ``sigma_bearing`` let a track's rays be tested
+    against the chord (:func:`chord_residuals`); ``Q`` and ``cov_Q`` constrain stage one's rates
+    (:func:`vgraph.graph.attitude.relative_rotation_factor`).
     """
 
     i: int
@@ -144,6 +149,7 @@ class Chord:
     M: np.ndarray
     Q: np.ndarray
     sigma_bearing: float
+    cov_Q: np.ndarray
 
 
 def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
@@ -189,8 +195,8 @@ def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
     n = tf.cross_rows(m_i, m_j @ Q[-1].T)
     c0 = np.linalg.eigh(n.T @ n)[1][:, 0]
     c0 = c0 if c0 @ mid >= 0 else -c0
-    c, cov, delta = pair_chord(m_i, m_j, Q[-1], c0, sigma_bearing, kernel, k)
-    if not np.all(np.isfinite(cov)):
+    c, cov, delta, cov_delta = pair_chord(m_i, m_j, Q[-1], c0, sigma_bearing, kernel, k)
+    if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(cov_delta))):
         return None
     # share the rotation correction along the pair, in proportion to time
     frac = (t - t[0]) / (t[-1] - t[0])
@@ -198,7 +204,8 @@ def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
     dts = np.diff(t)
     w = np.concatenate([[0.5 * dts[0]], 0.5 * (dts[:-1] + dts[1:]), [0.5 * dts[-1]]])
     return Chord(i, j, c, tangent_basis(c), REUSE_INFLATION * cov,
-                 w[:, None, None] * (Q @ R.T), Q[-1], float(sigma_bearing))
+                 w[:, None, None] * (Q @ R.T), Q[-1], float(sigma_bearing),
+                 REUSE_INFLATION * cov_delta)
 
 
 def chord_residuals(chord, flow_i, flow_j):

@@ -20,6 +20,7 @@ from tqdm import tqdm
 from vgraph.results import FrameEstimate, Status
 
 from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
+from .attitude import relative_rotation_factor, unexplained_frames
 from .chords import chord_factor, measure_chord
 from .noise import CausalFlowNoise
 from .parameters import (NOISE_WARMUP_S, SCREENING_PASSES, SCREENING_SETTLED,
@@ -79,9 +80,10 @@ class TwoStageRun:
     step over all frames before the next; the fixed-lag smoother takes all four per frame.
     """
 
-    def __init__(self, log, rate_backend, angle_backend, warm=None, keep=None):
+    def __init__(self, log, rate_backend, angle_backend, warm=None, keep=None, rotations=None):
         self.log = log
-        self.rates, self.angles = RateStage(log, warm, keep), WindAngleStage(log)
+        self.rates = RateStage(log, warm, keep, rotations)
+        self.angles = WindAngleStage(log)
         self.rate_backend, self.angle_backend = rate_backend, angle_backend
         #: Chords measured so far, by the pair's last frame.
         self.chords = {}
@@ -187,6 +189,15 @@ class TwoStageRun:
                                       rates[(2 * j - lag) // 2][1], sigma_flow)
                 for j in range(lag, len(rates))}
 
+    def rotation_factors(self):
+        """``{j: [relative-rotation factor]}`` of the chords measured so far (each pair's
+        rotation, for stage one: :mod:`vgraph.graph.attitude`), or None if
+        ``chord_rotations`` is off or there are none."""
+        if not (self.log.params.chord_rotations and self.chords):
+            return None
+        return {j: [relative_rotation_factor(c, self.log.R_body_paper)]
+                for j, c in self.chords.items()}
+
     def report(self, k, omega_body, rate_cov):
         """Frame ``k``'s FrameEstimate from the angle backend's current estimate."""
         angles = self.angle_backend.estimate().atVector(A(k))
@@ -249,6 +260,17 @@ class GraphEstimator:
         K, sigma = len(log.frames), log.sigma_flow
         run, rates = self._rates(log, progress, "rates")
         chords = run.chords_ending(rates, sigma)
+        rotations = run.rotation_factors()
+        if rotations is not None and unexplained_frames(
+                run.chords.values(), np.array([r[0] for r in rates]),
+                np.array([f.t_s for f in log.frames]), log.R_body_paper):
+            # Stage one again with the chords' rotations, every frame from where it was. The
+            # rotations carry whole stretches out of a weak-parallax valley, slowly (a few
+            # tens of cost units per step): the stopping gain asked is one frame's.
+            run, rates = self._rates(log, progress, "rates (long baseline)",
+                                     warm=[(r[0], r[1]) for r in rates], keep=[True] * K,
+                                     rotations=rotations, moving=1)
+            chords = run.chords_ending(rates, sigma)
         rejected = set()
         for _ in range(SCREENING_PASSES):
             found = inconsistent_tracks(
@@ -259,22 +281,28 @@ class GraphEstimator:
             rejected = found
             log = log.without_tracks(rejected)
             run, rates = self._rates(log, progress, "rates (screened)",
-                                     warm=[(r[0], r[1]) for r in rates], keep=keep)
+                                     warm=[(r[0], r[1]) for r in rates], keep=keep,
+                                     rotations=rotations)
             chords = run.chords_ending(rates, sigma)
+            rotations = run.rotation_factors()
         for k in progress_steps(K, "wind angles", progress):
             run.add_angles(k, sigma, *rates[k], extra=chords.get(k, ()))
         return [run.report(k, rates[k][0], rates[k][2]) for k in range(K)]
 
 
-    def _rates(self, log, progress, stage, warm=None, keep=None):
+    def _rates(self, log, progress, stage, warm=None, keep=None, rotations=None, moving=None):
         """``(run, rates)``: a new run with stage one over every frame of ``log``, and each
         frame's stage-one values (:meth:`TwoStageRun.rates_of`); ``warm``, ``keep``: where an
-        earlier pass left each frame, and which frames start there
-        (:class:`vgraph.graph.rates.RateStage`)."""
-        run = TwoStageRun(log, self.backend(), self.backend(), warm, keep)
-        if keep is not None:
-            # five unknowns (rates, direction) per frame that starts afresh
-            run.rate_backend.free_dims = 5 * max(1, keep.count(False))
+        earlier pass left each frame, and which frames start there; ``rotations``: the
+        chords' relative-rotation factors by later frame (:class:`vgraph.graph.rates.RateStage`);
+        ``moving``: how many frames start away from their optimum (default: those not kept).
+        """
+        run = TwoStageRun(log, self.backend(), self.backend(), warm, keep, rotations)
+        if moving is None and keep is not None:
+            moving = keep.count(False)
+        if moving is not None:
+            # five unknowns (rates, direction) per frame that starts away from its optimum
+            run.rate_backend.free_dims = 5 * max(1, moving)
         for k in progress_steps(len(log.frames), stage, progress):
             run.add_rates(k, log.sigma_flow)
         return run, [run.rates_of(k) for k in range(len(log.frames))]

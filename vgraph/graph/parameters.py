@@ -127,6 +127,10 @@ class GraphParameters:
         graph alone; :mod:`vgraph.graph.chords`). Default None: :data:`DEFAULT_CHORD_LAG_S`
         offline, 0 for the fixed-lag smoother, whose window must be longer than the chords
         and whose time budget they do not yet fit. docs/tuning.md#long-baseline-chords
+    chord_rotations : bool
+        With chords: stage one is solved once more with attitude keys, each chord's measured
+        relative rotation tying the rates' integral over the pair (:mod:`vgraph.graph.attitude`).
+        Default True. docs/tuning.md#attitude-in-stage-one
     """
 
     pixel_noise_px: float | None = None
@@ -151,6 +155,7 @@ class GraphParameters:
     min_wind_features: int = 5
     valley_search_deg: float | None = None
     chord_lag_s: float | None = None
+    chord_rotations: bool = True
 
     def __post_init__(self):
         if self.pixel_noise_px is not None and not (np.isfinite(self.pixel_noise_px)

@@ -3,14 +3,18 @@
 Per frame ``k`` a ``Vector3`` key ``W(k)`` (body rates p, q, r, rad/s) and, if the frame has
 features, a ``Unit3`` key ``T(k)`` (translation direction, paper camera axes). Every selected
 feature gives an Eq. 38 factor over both (:mod:`vgraph.factors.gtsam_factors`); the rates and
-the directions are chained by random walks (:mod:`vgraph.graph.priors`).
+the directions are chained by random walks (:mod:`vgraph.graph.priors`). Given measured relative
+rotations (the chords'), each frame also gets an attitude key tied to the rates
+(:mod:`vgraph.graph.attitude`).
 """
 import gtsam
 import numpy as np
+from gtsam.symbol_shorthand import R as RKEY
 from gtsam.symbol_shorthand import T, W
 
 from vgraph.factors import gtsam_factors as gf
 
+from .attitude import attitude_step, gauge_prior, next_attitude
 from .initial import initial_guess, nominal_direction
 from .priors import chain_start, direction_walk, rate_walk
 
@@ -47,6 +51,10 @@ class RateStage:
         Per frame, whether its evidence is as in that solve (the screening left out nothing
         new): such a frame starts from its ``warm`` values alone, without the searches for
         other valleys, so that leaving out one track cannot move a frame it never touched.
+    rotations : dict, optional
+        ``{k: factors}``: relative-rotation factors whose later frame is ``k``
+        (:func:`vgraph.graph.attitude.relative_rotation_factor`). Given (even empty), every
+        frame gets an attitude key ``R(k)`` tied to its rates.
 
     Attributes
     ----------
@@ -55,9 +63,11 @@ class RateStage:
         estimate once :meth:`update_previous` has been called.
     """
 
-    def __init__(self, log, warm=None, keep=None):
+    def __init__(self, log, warm=None, keep=None, rotations=None):
         self.log = log
         self.warm, self.keep = warm, keep
+        self.rotations = rotations
+        self._attitude = None  # (R, omega) of the last frame added, with attitude keys
         self.previous = (np.zeros(3), nominal_direction(log.R_body_paper))
         self.last_direction_k = None
 
@@ -89,8 +99,27 @@ class RateStage:
             if j is not None and frame.t_s - log.frames[j].t_s < max_direction_gap_s:
                 graph.add(direction_walk(j, k, log))
             self.last_direction_k = k
+        if self.rotations is not None:
+            self._add_attitude(k, omega0, graph, values, keys)
         self.previous = (omega0, t0)
         return graph, values, keys
+
+    def _add_attitude(self, k, omega0, graph, values, keys):
+        """Frame ``k``'s attitude key, its kinematics (or the gauge) and the rotations ending
+        at it."""
+        if k == 0:
+            R0 = np.eye(3)
+            graph.add(gauge_prior(0))
+        else:
+            R_prev, omega_prev = self._attitude
+            dt = float(self.log.dt_s[k])
+            R0 = next_attitude(R_prev, omega_prev, omega0, dt)
+            graph.add(attitude_step(k, dt, self.log.params.rate_psd))
+        values.insert(RKEY(k), gtsam.Rot3(R0))
+        keys.append(RKEY(k))
+        for factor in self.rotations.get(k, ()):
+            graph.add(factor)
+        self._attitude = (R0, np.asarray(omega0, float))
 
     def update_previous(self, omega_body, t_cam):
         """Next frame's fallback initial values: the latest estimate."""

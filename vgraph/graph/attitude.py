@@ -1,0 +1,102 @@
+"""Attitude in stage one: the chords' relative rotations constrain the integrated rates.
+
+A pair's chord solve (:func:`vgraph.graph.chords.pair_chord`) measures the rotation between
+its two frames from every common track, with the chord marginalised out. Over a second or two
+that rotation is known far better than the rates' integral: on the noisy paper flight, 0.04 deg
+RMS against 0.24 deg for pitch over 1.5 s (docs/tuning.md#attitude-in-stage-one). The flow
+alone leaves the rates with errors that persist for seconds; the rotations remove them.
+
+Keys: ``R(k)``, ``Rot3``, a world frame from body ``k`` (the first frame's fixes the gauge).
+Factors:
+
+* :func:`attitude_step`: ``R(k-1)``, ``R(k)``, ``W(k-1)``, ``W(k)`` tied by the third-order
+  rotation increment (:func:`vgraph.factors.track_factors.rotation_increment`);
+* :func:`relative_rotation_factor`: ``R(i)^T R(j)`` against a chord's measured rotation
+  (``gtsam.BetweenFactorRot3``, in C++).
+"""
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import R as RKEY
+from gtsam.symbol_shorthand import W
+
+from vgraph.factors import track_factors as tf
+
+#: Sigma of the first attitude's prior, rad: it only fixes the gauge (nothing else sees it).
+GAUGE_SIGMA_RAD = 1e-3
+
+
+def step_sigma(rate_psd, dt):
+    """Sigma (rad) of a step's rotation increment under the rates' random walk: the integral
+    of a Brownian rate about its linear interpolation, ``sqrt(rate_psd dt^3 / 12)``."""
+    return float(np.sqrt(rate_psd * dt ** 3 / 12.0))
+
+
+def attitude_step(k, dt, rate_psd):
+    """Kinematics factor of the step from frame ``k - 1`` to ``k`` (``dt`` s apart)."""
+    return tf.attitude_kinematics_factor(RKEY(k - 1), RKEY(k), W(k - 1), W(k), dt,
+                                         step_sigma(rate_psd, dt))
+
+
+def gauge_prior(k):
+    """Prior at the identity on ``R(k)``, the first attitude: fixes the free world frame."""
+    return gtsam.PriorFactorRot3(RKEY(k), gtsam.Rot3(),
+                                 gtsam.noiseModel.Isotropic.Sigma(3, GAUGE_SIGMA_RAD))
+
+
+def relative_rotation_factor(chord, R_body_paper):
+    """``R(i)^T R(j)`` (body) against ``chord.Q`` (camera i from camera j) with ``chord.cov_Q``.
+
+    Parameters
+    ----------
+    chord : vgraph.graph.chords.Chord
+    R_body_paper : array, shape (3, 3)
+        Body from paper camera axes.
+
+    Returns
+    -------
+    gtsam.BetweenFactorRot3
+    """
+    Rb = np.asarray(R_body_paper, float)
+    measured = gtsam.Rot3(Rb @ chord.Q @ Rb.T)
+    cov = Rb @ chord.cov_Q @ Rb.T  # right perturbation: camera j axes -> body j axes
+    return gtsam.BetweenFactorRot3(RKEY(chord.i), RKEY(chord.j), measured,
+                                   gtsam.noiseModel.Gaussian.Covariance(0.5 * (cov + cov.T)))
+
+
+def next_attitude(R_prev, omega_prev, omega, dt):
+    """``R_prev Exp(rotation_increment)``: where the next attitude starts, shape (3, 3)."""
+    theta, _, _ = tf.rotation_increment(omega_prev, omega, dt)
+    return np.asarray(R_prev) @ gtsam.Rot3.Expmap(theta).matrix()
+
+
+#: A chord's rotation is unexplained by the rates when its chi^2 (3 dof) exceeds this (the
+#: 0.999 quantile).
+UNEXPLAINED_CHI2 = 16.27
+
+
+def unexplained_frames(chords, omegas, t_s, R_body_paper):
+    """Frames spanned by a chord whose measured rotation the rates' integral misses: where the
+    rotations will move the rates (none: stage one need not be solved again).
+
+    Parameters
+    ----------
+    chords : iterable of vgraph.graph.chords.Chord
+    omegas : array, shape (K, 3)
+        Body rates of every frame, rad/s.
+    t_s : array, shape (K,)
+    R_body_paper : array, shape (3, 3)
+
+    Returns
+    -------
+    set of int
+    """
+    from .chords import attitude_chain
+    Rb = np.asarray(R_body_paper, float)
+    out = set()
+    for c in chords:
+        chain = attitude_chain(omegas[c.i:c.j + 1], t_s[c.i:c.j + 1])
+        predicted = Rb.T @ chain[-1] @ Rb  # camera i from camera j
+        e = gtsam.Rot3.Logmap(gtsam.Rot3(predicted.T @ c.Q))
+        if e @ np.linalg.solve(c.cov_Q, e) > UNEXPLAINED_CHI2:
+            out.update(range(c.i, c.j + 1))
+    return out
