@@ -49,7 +49,6 @@ truth component by component, though "roll/pitch/yaw" here mean rates about B's 
 """
 import os
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,7 +60,7 @@ from vgraph.datasets.camera_yaml import load_yaml, without_opencv_header
 from vgraph.datasets.csv_tables import read_text
 from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE,
                                        TRUTH_DIRECTION_COLUMNS, TRUTH_FILE, LogFormatError,
-                                       check_log_directory, clear_log_directory, frame_file,
+                                       check_log_directory, frame_file, staged_log,
                                        write_camera, write_frames, write_truth)
 from vgraph.factors import frames as axes
 
@@ -564,13 +563,8 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
         truth.update(zip(TRUTH_DIRECTION_COLUMNS, direction.T))
         n_direction = int(np.isfinite(direction[:, 0]).sum())
 
-    out_dir = Path(out_dir)
-    parent = out_dir.absolute().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    # Assembled beside out_dir and moved in once complete: nothing half-written is left.
-    stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.import-", dir=parent))
-    try:
-        (stage / FRAMES_DIR).mkdir()
+    with staged_log(out_dir) as log:
+        (log / FRAMES_DIR).mkdir()
         files = []
         it = enumerate(img_paths)
         if progress:
@@ -579,38 +573,14 @@ def import_euroc(path, out_dir, camera="cam0", imu="imu0", link=False, gyro_wind
         for k, src in it:
             rel = frame_file(k, src.suffix.lower())
             if link:
-                os.symlink(src.resolve(), stage / rel)
+                os.symlink(src.resolve(), log / rel)
             else:
-                shutil.copyfile(src, stage / rel)
+                shutil.copyfile(src, log / rel)
             files.append(rel)
         frames = {"frame": np.arange(len(files)), "t_s": t_rel,
                   "file": np.array(files, dtype=object)}
-        write_camera(stage / CAMERA_FILE, cam)
-        write_frames(stage / FRAMES_FILE, frames)
-        write_truth(stage / TRUTH_FILE, truth)
-        _move_into_place(stage, out_dir)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
+        write_camera(log / CAMERA_FILE, cam)
+        write_frames(log / FRAMES_FILE, frames)
+        write_truth(log / TRUTH_FILE, truth)
     return EurocImport(camera=cam, frames=frames, truth=truth, n_dropped=int((~keep).sum()),
                        bias_subtracted=bias_subtracted, n_direction=n_direction)
-
-
-def _dir_mode():
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o777 & ~umask
-
-
-def _move_into_place(stage, out_dir):
-    """Replace ``out_dir``'s log by the finished one in ``stage`` (same file system)."""
-    if not os.path.lexists(out_dir):
-        os.chmod(stage, _dir_mode())       # mkdtemp made it 0700
-        os.rename(stage, out_dir)
-        return
-    # The old log goes only now that the new one is complete.
-    clear_log_directory(out_dir)
-    os.rename(stage / FRAMES_DIR, out_dir / FRAMES_DIR)
-    for name in (CAMERA_FILE, FRAMES_FILE, TRUTH_FILE):
-        os.replace(stage / name, out_dir / name)
-    os.rmdir(stage)

@@ -27,9 +27,13 @@ exactly (:mod:`vgraph.datasets.csv_tables`) and validate their input with the sa
 readers. This module owns the file names and column lists; it also re-exports the camera file's
 functions and :class:`LogFormatError`.
 """
+import contextlib
 import os
 import re
+import shutil
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -709,3 +713,55 @@ def clear_log_directory(directory):
             os.rmdir(path)
         else:
             os.remove(path)
+
+
+def _dir_mode():
+    """Permissions of a newly created directory under the current umask."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o777 & ~umask
+
+
+@contextlib.contextmanager
+def staged_log(out_dir):
+    """A fresh folder beside ``out_dir`` to assemble a log in, moved into place on success.
+
+    Parameters
+    ----------
+    out_dir : path
+        The log directory: new, empty, or an old log already accepted by
+        :func:`check_log_directory` (with ``force``).
+
+    Yields
+    ------
+    pathlib.Path
+        An empty folder, on ``out_dir``'s file system, to write the new log's files into. Its
+        parent is scratch space for the caller (removed with it).
+
+    Notes
+    -----
+    On success, a new ``out_dir`` is the folder itself (renamed, with the umask's permissions);
+    an existing one keeps its permissions, its old log is cleared (:func:`clear_log_directory`)
+    only now, and the new files are moved in. On an exception everything staged is removed and
+    ``out_dir`` is left as it was.
+    """
+    out_dir = Path(out_dir)
+    parent = out_dir.absolute().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.import-", dir=parent))
+    try:
+        log = stage / "log"
+        log.mkdir()
+        yield log
+        if not os.path.lexists(out_dir):
+            # mkdir gave it the umask's mode already; said again so that the folder published
+            # is never mkdtemp's private 0700 one (the stage)
+            os.chmod(log, _dir_mode())
+            os.rename(log, out_dir)
+        else:
+            # The old log goes only now that the new one is complete.
+            clear_log_directory(out_dir)
+            for name in os.listdir(log):
+                os.replace(log / name, out_dir / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

@@ -28,17 +28,17 @@ Rate truth, from ``imu_topic``
 
 Nothing is half-written: the log is assembled beside ``out_dir`` and moved in once complete.
 """
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from vgraph.datasets.calibration import Calibration, read_calibration
+from vgraph.datasets.calibration import Calibration, _from_opencv, read_calibration
 from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, TRUTH_FILE,
                                        LogFormatError, check_log_directory, frame_file,
-                                       write_camera, write_frames, write_truth)
+                                       staged_log, write_camera, write_frames, write_truth)
+from vgraph.datasets.video import _camera_with_mount
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
@@ -154,8 +154,6 @@ def _connections(path, reader, topic, types, role):
 
 def _info_calibration(path, reader, image_topic):
     """The camera of the bag's CameraInfo for ``image_topic``, as a :class:`Calibration`."""
-    from vgraph.datasets.calibration import _from_opencv
-
     infos = sorted({c.topic for c in reader.connections if _msgtype(c.msgtype) == INFO_TYPE})
     parts = image_topic.rstrip("/").split("/")
     siblings = ["/".join(parts[:i]) + "/camera_info" for i in range(len(parts) - 1, 0, -1)]
@@ -262,9 +260,6 @@ def import_bag(path, image_topic, out_dir, imu_topic=None, calib=None, mount=Non
     """
     from rosbags.highlevel import AnyReaderError
     from rosbags.serde import SerdeError
-
-    from vgraph.datasets.ulog import staged_log
-    from vgraph.datasets.video import _camera_with_mount
 
     check_log_directory(out_dir, force=force)            # before any work
     cal = read_calibration(calib, camera=camera) if calib is not None else None

@@ -39,16 +39,13 @@ import contextlib
 import io
 import mmap
 import os
-import shutil
 import struct
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from vgraph.datasets.flightlog import (TRUTH_FILE, LogFormatError, check_log_directory,
-                                       clear_log_directory, write_truth)
+                                       staged_log, write_truth)
 
 #: ULog file magic (7 bytes, then the version byte and the uint64 start time in us).
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -408,40 +405,6 @@ def ulog_truth(path, ulog=None):
 
 # ---------------------------------------------------------------------------------------------
 # Writing the log
-
-def _dir_mode():
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o777 & ~umask
-
-
-@contextlib.contextmanager
-def staged_log(out_dir):
-    """A fresh folder beside ``out_dir`` to assemble a log in, moved into place on success.
-
-    Yields the folder's path; on an exception it is removed and ``out_dir`` is left as it was.
-    An old log in ``out_dir`` (already accepted by
-    :func:`~vgraph.datasets.flightlog.check_log_directory`) is cleared only once the new one is
-    complete.
-    """
-    out_dir = Path(out_dir)
-    parent = out_dir.absolute().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.import-", dir=parent))
-    try:
-        log = stage / "log"
-        log.mkdir()
-        yield log
-        if not os.path.lexists(out_dir):
-            os.chmod(log, _dir_mode())          # mkdtemp's parent was 0700, not the log
-            os.rename(log, out_dir)
-        else:
-            clear_log_directory(out_dir)
-            for name in os.listdir(log):
-                os.replace(log / name, out_dir / name)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
-
 
 def import_ulog(path, out_dir, video=None, calib=None, mount=None, camera="cam0", force=False,
                 progress=False):

@@ -26,7 +26,6 @@ and only with ``force``).
 import os
 import re
 import shutil
-import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -37,7 +36,7 @@ from vgraph.datasets.calibration import mount_rotation, read_calibration
 from vgraph.datasets.camera import CameraModel
 from vgraph.datasets.csv_tables import read_text
 from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, LogFormatError,
-                                       check_log_directory, clear_log_directory, frame_file,
+                                       check_log_directory, frame_file, staged_log,
                                        write_camera, write_frames)
 from vgraph.factors import frames as axes
 
@@ -205,12 +204,6 @@ def _camera_with_mount(cal, mount):
     return replace(cal.camera, R_body_camera=R), "option"
 
 
-def _dir_mode():
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o777 & ~umask
-
-
 def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, camera="cam0",
                  force=False, progress=False):
     """Turn a video or an image folder and a calibration file into a log (without tracks).
@@ -302,12 +295,8 @@ def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, ca
         raise ValueError(f"{path}: the video gives no frame rate: give fps (--fps N) or a "
                          "timestamps file (--timestamps FILE)")
 
-    out_dir = Path(out_dir)
-    parent = out_dir.absolute().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.import-", dir=parent))
-    try:
-        (stage / FRAMES_DIR).mkdir()
+    with staged_log(out_dir) as log:
+        (log / FRAMES_DIR).mkdir()
         if progress:
             from tqdm import tqdm
             stream = tqdm(stream, total=count, desc="import", unit="frame")
@@ -321,13 +310,13 @@ def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, ca
                 raise _err(timestamps, f"{len(t_file)} timestamps but {path} has more frames")
             if src is not None:
                 rel = frame_file(k, src.suffix.lower())
-                shutil.copyfile(src, stage / rel)
+                shutil.copyfile(src, log / rel)
             else:
                 rel = frame_file(k)
                 grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
-                if not cv2.imwrite(str(stage / rel), grey,
+                if not cv2.imwrite(str(log / rel), grey,
                                    [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION]):
-                    raise OSError(f"{out_dir / rel}: could not write image")
+                    raise OSError(f"{Path(out_dir) / rel}: could not write image")
             files.append(rel)
         if not files:
             raise _err(path, "holds no frames")
@@ -337,25 +326,7 @@ def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, ca
         t = t_file if t_file is not None else np.arange(len(files)) / rate
         table = {"frame": np.arange(len(files)), "t_s": np.asarray(t, dtype=float),
                  "file": np.array(files, dtype=object)}
-        write_camera(stage / CAMERA_FILE, cam)
-        write_frames(stage / FRAMES_FILE, table)
-        _move_into_place(stage, out_dir)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
+        write_camera(log / CAMERA_FILE, cam)
+        write_frames(log / FRAMES_FILE, table)
     return VideoImport(camera=cam, frames=table, calibration_format=cal.format,
                        mount=mount_source, time_source=time_source, fps=rate)
-
-
-def _move_into_place(stage, out_dir):
-    """Replace ``out_dir``'s log by the finished one in ``stage`` (same file system)."""
-    if not os.path.lexists(out_dir):
-        os.chmod(stage, _dir_mode())       # mkdtemp made it 0700
-        os.rename(stage, out_dir)
-        return
-    # The old log goes only now that the new one is complete.
-    clear_log_directory(out_dir)
-    os.rename(stage / FRAMES_DIR, out_dir / FRAMES_DIR)
-    for name in (CAMERA_FILE, FRAMES_FILE):
-        os.replace(stage / name, out_dir / name)
-    os.rmdir(stage)

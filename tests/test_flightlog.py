@@ -1,5 +1,7 @@
 """The flight-log format: exact round trips, and one clear error for every kind of broken file."""
 import dataclasses
+import os
+import stat
 
 import numpy as np
 import pytest
@@ -348,3 +350,62 @@ def test_writer_rejects_non_rotation_camera(tmp_path):
     with pytest.raises(fl.LogFormatError, match=r"camera\.yaml, line \d+: R_body_camera is not"):
         fl.write_camera(tmp_path / "camera.yaml", cam)
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------------------------
+# staged_log: the importers' one way of writing a log directory
+
+
+def _umask_dir_mode():
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o777 & ~umask
+
+
+def _stage_a_log(log):
+    (log / fl.FRAMES_DIR).mkdir()
+    (log / fl.frame_file(0)).write_bytes(b"new image")
+    (log / fl.FRAMES_FILE).write_text("new frames")
+
+
+def test_staged_log_new_directory_gets_umask_mode_and_leaves_no_stage(tmp_path):
+    out = tmp_path / "sub" / "log"                   # parent made too, as --out may name it
+    with fl.staged_log(out) as log:
+        assert log.parent.parent == out.parent       # beside out: the same file system
+        _stage_a_log(log)
+    assert sorted(p.name for p in out.iterdir()) == [fl.FRAMES_DIR, fl.FRAMES_FILE]
+    assert (out / fl.frame_file(0)).read_bytes() == b"new image"
+    assert stat.S_IMODE(out.stat().st_mode) == _umask_dir_mode()      # not mkdtemp's 0700
+    assert [p.name for p in out.parent.iterdir()] == ["log"]
+
+
+def test_staged_log_replaces_whole_old_log_keeping_its_directory(tmp_path):
+    out = tmp_path / "log"
+    (out / fl.FRAMES_DIR).mkdir(parents=True)
+    for k in range(3):
+        (out / fl.frame_file(k)).write_bytes(b"old image")
+    (out / fl.TRACKS_FILE).write_text("old tracks")   # not rewritten: must not outlive them
+    os.chmod(out, 0o750)
+    with fl.staged_log(out) as log:
+        _stage_a_log(log)
+        assert (out / fl.TRACKS_FILE).exists()       # the old log goes only on success
+    assert sorted(p.name for p in out.iterdir()) == [fl.FRAMES_DIR, fl.FRAMES_FILE]
+    assert [p.name for p in (out / fl.FRAMES_DIR).iterdir()] == ["000000.png"]
+    assert stat.S_IMODE(out.stat().st_mode) == 0o750
+    assert [p.name for p in tmp_path.iterdir()] == ["log"]
+
+
+@pytest.mark.parametrize("old", [False, True])
+def test_staged_log_failure_leaves_out_dir_as_it_was(tmp_path, old):
+    out = tmp_path / "log"
+    if old:
+        out.mkdir()
+        (out / fl.TRACKS_FILE).write_text("old tracks")
+    with pytest.raises(RuntimeError, match="half way"):
+        with fl.staged_log(out) as log:
+            _stage_a_log(log)
+            raise RuntimeError("half way")
+    assert [p.name for p in tmp_path.iterdir()] == (["log"] if old else [])
+    if old:
+        assert [p.name for p in out.iterdir()] == [fl.TRACKS_FILE]
+        assert (out / fl.TRACKS_FILE).read_text() == "old tracks"
