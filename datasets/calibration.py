@@ -229,7 +229,28 @@ def _is_opencv_fisheye(path, data, model):
     return bool(flag) or model in _FISHEYE
 
 
-def _from_opencv(path, data):
+def from_opencv_mapping(path, data):
+    """The camera of an OpenCV/ROS calibration mapping, checked as a calibration file's.
+
+    Parameters
+    ----------
+    path : path or str
+        What to name in errors (the file, or e.g. a bag's CameraInfo topic).
+    data : dict
+        ``camera_matrix`` and ``distortion_coefficients`` (each ``rows``, ``cols``, ``data``),
+        ``image_width``, ``image_height`` (px), optional ``distortion_model`` (default
+        ``plumb_bob``) and ``fisheye_model``.
+
+    Returns
+    -------
+    CameraModel
+        With the default mount (no mount in an OpenCV file).
+
+    Raises
+    ------
+    LogFormatError
+        A missing key, an unsupported distortion model or a malformed value, naming ``path``.
+    """
     for key in ("camera_matrix", "distortion_coefficients", "image_width", "image_height"):
         if key not in data:
             _fail(path, f"missing key {key!r} (an OpenCV calibration file has camera_matrix, "
@@ -326,13 +347,13 @@ def read_calibration(path, camera="cam0"):
         raise LogFormatError(f"{path}: no such calibration file")
     text = read_text(path)
     if text.lstrip().startswith("<"):
-        return Calibration(_from_opencv(path, _load_xml(path, text)), "opencv", False, path)
+        return Calibration(from_opencv_mapping(path, _load_xml(path, text)), "opencv", False, path)
     data = _load_yaml(path, text)
     if not isinstance(data, dict):
         raise LogFormatError(f"{path}: not a calibration file (expected a mapping: OpenCV's "
                              "camera_matrix, ..., Kalibr's cam0, or vgraph's camera.yaml)")
     if "camera_matrix" in data:
-        return Calibration(_from_opencv(path, data), "opencv", False, path)
+        return Calibration(from_opencv_mapping(path, data), "opencv", False, path)
     if any(_CAM_KEY.match(str(k)) for k in data):
         cam, has_mount = _from_kalibr(path, data, camera)
         return Calibration(cam, "kalibr", has_mount, path)

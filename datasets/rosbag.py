@@ -34,11 +34,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vgraph.datasets.calibration import Calibration, _from_opencv, read_calibration
+from vgraph.datasets.calibration import Calibration, from_opencv_mapping, read_calibration
 from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, TRUTH_FILE,
                                        LogFormatError, check_log_directory, frame_file,
                                        staged_log, write_camera, write_frames, write_truth)
-from vgraph.datasets.video import _camera_with_mount
+from vgraph.datasets.video import camera_with_mount
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
@@ -176,7 +176,7 @@ def _info_calibration(path, reader, image_topic):
                                             "data": D.tolist()},
                 "distortion_model": model or "unnamed"}
         # the same checks as a ROS camera_info YAML file (calibration.py's OpenCV reader)
-        return Calibration(_from_opencv(where, data), "camera_info", False, where), topic
+        return Calibration(from_opencv_mapping(where, data), "camera_info", False, where), topic
     raise _err(where, "holds no CameraInfo message")
 
 
@@ -276,7 +276,7 @@ def import_bag(path, image_topic, out_dir, imu_topic=None, calib=None, mount=Non
                 source = f"camera_info {info_topic}"
             else:
                 source = cal.format
-            cam, mount_source = _camera_with_mount(cal, mount)
+            cam, mount_source = camera_with_mount(cal, mount)
             R_body_imu, imu_axes = _imu_rotation(cal, cam, calib is not None)
             with staged_log(out_dir) as log:
                 frames, by_bag = _write_frames(path, reader, img_conns, kind, image_topic, cam,

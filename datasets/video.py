@@ -184,8 +184,27 @@ def _read_image(path):
     return img
 
 
-def _camera_with_mount(cal, mount):
-    """The calibration's camera with the mount asked for, and where the mount came from."""
+def camera_with_mount(cal, mount):
+    """The calibration's camera with the mount asked for, and where the mount came from.
+
+    Parameters
+    ----------
+    cal : vgraph.datasets.calibration.Calibration
+    mount : None, str or array (3, 3)
+        None (the calibration's mount, else the default), a name of
+        :data:`vgraph.datasets.calibration.MOUNTS`, or ``R_body_camera`` (an array, or its nine
+        entries row by row as ``"0,0,1,1,0,0,0,1,0"``).
+
+    Returns
+    -------
+    camera : CameraModel
+    source : {"calibration", "default", "option"}
+
+    Raises
+    ------
+    ValueError
+        A mount that is neither a known name nor a rotation matrix.
+    """
     if mount is None:
         return cal.camera, ("calibration" if cal.has_mount else "default")
     if isinstance(mount, str) and "," not in mount:
@@ -255,7 +274,7 @@ def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, ca
     if not path.exists():
         raise _err(path, "no such video file or image folder")
     cal = read_calibration(calib, camera=camera)
-    cam, mount_source = _camera_with_mount(cal, mount)
+    cam, mount_source = camera_with_mount(cal, mount)
 
     names = None
     t_file = None
