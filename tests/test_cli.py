@@ -285,6 +285,24 @@ def test_compare_prints_one_table_and_writes_the_figures(synthetic_log_dir, caps
     assert code == 0, err
 
 
+def test_compare_runs_the_per_frame_mle(synthetic_log_dir, capsys):
+    import vgraph
+
+    with pytest.raises(SystemExit):
+        main(["compare", "--help"])
+    assert " mle " in " ".join(capsys.readouterr().out.split())
+    directory, log = synthetic_log_dir(n_frames=20, n_points=80, noise_px=0.5)
+    code, text, err = _run(capsys, "compare", directory, "--methods", "mle", "--quiet")
+    assert code == 0, err
+    rows = [line.split() for line in text.splitlines()]
+    mle = next(r for r in rows if r[:2] == ["MLE", "p"])     # MLE p [deg/s] RMS bias z n s
+    # the MLE the API gives on this log (the same solver, another path), scored on its truth
+    ref = vgraph.evaluate(log, vgraph.estimate(log, mode="frame", method="mle"))
+    assert ref["p"]["rms"] < 0.02 and ref["alpha"]["rms"] < 0.02   # 0.5 px: ~0.006 rad/s, rad
+    assert float(mle[3]) == pytest.approx(np.rad2deg(ref["p"]["rms"]), abs=5e-4)
+    assert int(mle[6]) == 20                                       # every frame estimated
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--methods", "j3", "nope"], "--methods: unknown nope"),
     (["--out", "{log}/cmp"], "is inside the log"),

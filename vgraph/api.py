@@ -129,8 +129,9 @@ def estimate(log, mode="smoother", method="j3", *, camera=None, lag_s=1.0, max_f
         every frame (:func:`vgraph.flow.flows_from_tracks`). The last two need ``camera``.
     mode : {"smoother", "isam2", "fixed-lag", "frame"}
         The J3 factor graph offline, incrementally or causally, or the paper's per-frame solve.
-    method : {"j3", "j1", "j2"}
-        The paper's cost; J1 and J2 only with ``mode="frame"``.
+    method : {"j3", "j1", "j2", "mle"}
+        The paper's cost, or ``mle`` (the per-frame maximum-likelihood solve,
+        :mod:`vgraph.frame.mle`); J1, J2 and MLE only with ``mode="frame"``.
     camera : CameraModel or path, optional
         The camera of a tracks table or flows (a ``camera.yaml`` path is read).
     lag_s, max_features, pixel_noise_px, chord_lag_s, progress

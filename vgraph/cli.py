@@ -8,7 +8,8 @@ from collections import Counter
 from vgraph import __version__
 from vgraph.argtypes import number_type
 from vgraph.datasets.observe import NOISE_KINDS
-from vgraph.frame.solve import ALL_METHODS
+from vgraph.compare import DEFAULT_METHODS as COMPARE_DEFAULTS, METHOD_NAMES as COMPARE_METHODS
+from vgraph.frame import ALL_METHODS
 from vgraph.pipeline import MODES
 
 
@@ -105,8 +106,8 @@ def build_parser():
                                        "log, scored against its truth")
     p.add_argument("log", metavar="LOG", help="log directory with truth.csv")
     p.add_argument("--methods", metavar="NAME", nargs="+", default=None,
-                   help="which to run, of: j1 j2 j3 smoother isam2 fixed-lag five-point "
-                        "five-point-lmeds (default: j2 j3 smoother fixed-lag five-point)")
+                   help=f"which to run, of: {' '.join(COMPARE_METHODS)} "
+                        f"(default: {' '.join(COMPARE_DEFAULTS)})")
     p.add_argument("--out", metavar="DIR",
                    help="also write compare.csv and the figures (estimates over the truth) "
                         "into DIR")

@@ -22,7 +22,8 @@ from vgraph.evaluate import QUANTITIES, check_report_output, display_statistics
 
 #: vgraph's estimators by name: (label, method, mode).
 OWN_METHODS = {"j1": ("J1", "j1", "frame"), "j2": ("J2", "j2", "frame"),
-               "j3": ("J3", "j3", "frame"), "smoother": ("J3 smoother", "j3", "smoother"),
+               "j3": ("J3", "j3", "frame"), "mle": ("MLE", "mle", "frame"),
+               "smoother": ("J3 smoother", "j3", "smoother"),
                "isam2": ("J3 isam2", "j3", "isam2"),
                "fixed-lag": ("J3 fixed-lag", "j3", "fixed-lag")}
 #: The OpenCV peers by name: (label, robust method of ``cv2.findEssentialMat``).

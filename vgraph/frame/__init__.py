@@ -10,6 +10,9 @@ tolerances; the minimisers are those of the paper's costs, only the algebra diff
 * :mod:`~vgraph.frame.j1` (Eqs. 25-26): rates, velocity and depths, the depths eliminated in
   closed form (the whitened Eq. 38), then the parallax step.
 
+Beside them, :mod:`~vgraph.frame.mle` is the per-frame maximum-likelihood solve (not one of the
+paper's costs): :data:`ALL_METHODS` names all four, :data:`METHODS` the paper's three.
+
 J2 and J3 share the bilinear form of Eq. 38 (:mod:`~vgraph.frame.gram`); the residuals LM runs
 on are in :mod:`~vgraph.frame.residuals`, the direction parametrisations in
 :mod:`~vgraph.frame.directions`, the sigmas in :mod:`~vgraph.frame.uncertainty`, the small LM in
@@ -23,10 +26,10 @@ from .j3 import j3_cost
 from .options import MAX_WIND_SIGMA_RAD, FrameOptions, frame_options
 from .parallax import fit_foe, foe_sensitivity
 from .solution import FrameSolution
-from .solve import (DEFAULT_MAX_FEATURES, METHODS, MIN_FEATURES, solve_frame,
+from .solve import (ALL_METHODS, DEFAULT_MAX_FEATURES, METHODS, MIN_FEATURES, solve_frame,
                     solve_frame_details, solve_j3_rates, solve_log)
 
-__all__ = ["DEFAULT_MAX_FEATURES", "FrameOptions", "FrameSolution", "MAX_WIND_SIGMA_RAD",
-           "METHODS", "MIN_FEATURES", "fit_foe", "foe_gram", "foe_sensitivity", "frame_options",
-           "j1_cost", "j2_cost", "j3_cost", "solve_frame", "solve_frame_details",
-           "solve_j3_rates", "solve_log"]
+__all__ = ["ALL_METHODS", "DEFAULT_MAX_FEATURES", "FrameOptions", "FrameSolution",
+           "MAX_WIND_SIGMA_RAD", "METHODS", "MIN_FEATURES", "fit_foe", "foe_gram",
+           "foe_sensitivity", "frame_options", "j1_cost", "j2_cost", "j3_cost", "solve_frame",
+           "solve_frame_details", "solve_j3_rates", "solve_log"]
