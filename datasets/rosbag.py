@@ -38,7 +38,8 @@ from vgraph.datasets.calibration import Calibration, from_opencv_mapping, read_c
 from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, TRUTH_FILE,
                                        LogFormatError, check_log_directory, frame_file,
                                        staged_log, write_camera, write_frames, write_truth)
-from vgraph.datasets.video import camera_with_mount
+# the frames are written as import-video writes a video's: grey PNGs at its compression level
+from vgraph.datasets.video import PNG_COMPRESSION, camera_with_mount
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
@@ -49,8 +50,6 @@ ENCODINGS = {"mono8": (1, None), "8UC1": (1, None), "rgb8": (3, cv2.COLOR_RGB2GR
              "bgr8": (3, cv2.COLOR_BGR2GRAY), "8UC3": (3, cv2.COLOR_BGR2GRAY),
              "rgba8": (4, cv2.COLOR_RGBA2GRAY), "bgra8": (4, cv2.COLOR_BGRA2GRAY)}
 _ROS1_MAGIC = b"#ROSBAG V2.0\n"
-#: PNG compression of the frames written: the fastest level (all levels are lossless).
-PNG_COMPRESSION = 1
 
 
 @dataclass

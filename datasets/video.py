@@ -42,7 +42,8 @@ from vgraph.factors import frames as axes
 
 #: Image files an image folder may hold (lower-case suffixes).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
-#: PNG compression of decoded video frames: 1 is the fastest level, lossless like all levels.
+#: PNG compression of decoded video frames (and a bag's, :mod:`vgraph.datasets.rosbag`): 1 is
+#: the fastest level, lossless like all levels.
 PNG_COMPRESSION = 1
 
 
