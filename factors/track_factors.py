@@ -34,6 +34,9 @@ def cross_rows(a, b):
     return out
 
 
+_I3 = np.eye(3)
+
+
 def skew(v):
     """``[v]x``, shape (3, 3): ``skew(v) @ x == cross(v, x)``."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
@@ -61,9 +64,15 @@ def rotation_increment(omega_a, omega_b, dt):
         ``d theta / d omega_a``, ``d theta / d omega_b``, s.
     """
     wa, wb = np.asarray(omega_a, float), np.asarray(omega_b, float)
-    theta = 0.5 * dt * (wa + wb) + dt * dt / 12.0 * np.cross(wa, wb)
-    J_a = 0.5 * dt * np.eye(3) - dt * dt / 12.0 * skew(wb)
-    J_b = 0.5 * dt * np.eye(3) + dt * dt / 12.0 * skew(wa)
+    c = dt * dt / 12.0
+    # the cross product and skew matrices written out: np.cross's axis handling dominates a
+    # call this small, and the kinematics factor calls this every linearisation of every step
+    cross = np.array([wa[1] * wb[2] - wa[2] * wb[1], wa[2] * wb[0] - wa[0] * wb[2],
+                      wa[0] * wb[1] - wa[1] * wb[0]])
+    theta = 0.5 * dt * (wa + wb) + c * cross
+    half = 0.5 * dt * _I3
+    J_a = half - c * skew(wb)
+    J_b = half + c * skew(wa)
     return theta, J_a, J_b
 
 

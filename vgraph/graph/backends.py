@@ -20,8 +20,26 @@ import numpy as np
 from .parameters import FIRST_FRAME_EXTRA_UPDATES, LM_COST_DECREASE_PER_DIM, LM_RELATIVE_ERROR_TOL
 
 
+#: Levenberg-Marquardt's damping: GTSAM's defaults (start, factor per step, the largest tried).
+LM_LAMBDA_INITIAL, LM_LAMBDA_FACTOR, LM_LAMBDA_MAX = 1e-5, 10.0, 1e5
+#: A step is taken if the cost falls by more than this share of what the linear model predicts.
+LM_MIN_MODEL_FIDELITY = 1e-3
+
+
+def _dims(values):
+    """(key, tangent dimension) of every key of ``values``."""
+    zero = values.zeroVectors()
+    return [(key, len(zero.at(key))) for key in values.keys()]
+
+
 def levenberg_marquardt(graph, values, params, free_dims=None):
     """``gtsam.Values`` minimising ``graph`` from ``values`` (at most ``params.max_iterations``).
+
+    GTSAM's Levenberg-Marquardt (damping ``lambda I``, its default schedule), driven from
+    Python: GTSAM's own optimizer hands every ``CustomFactor`` callback a copy of the whole
+    ``Values``, which costs more than the factors themselves on a log of hundreds of frames
+    (docs/tuning.md#attitude-in-stage-one); ``graph.linearize(values)`` on Python's values
+    does not copy.
 
     Stops once a step gains less than :data:`LM_COST_DECREASE_PER_DIM` per tangent dimension:
     such gains are below what fitting the noise alone gives (chi^2 drops by ~1/2 per freed
@@ -31,11 +49,37 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
     whole log's, or LM would stop before moving them.
     """
     dims = values.dim() if free_dims is None else min(int(free_dims), values.dim())
-    lm = gtsam.LevenbergMarquardtParams()
-    lm.setMaxIterations(int(params.max_iterations))
-    lm.setRelativeErrorTol(LM_RELATIVE_ERROR_TOL)
-    lm.setAbsoluteErrorTol(LM_COST_DECREASE_PER_DIM * float(dims))
-    return gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
+    absolute_tol = LM_COST_DECREASE_PER_DIM * float(dims)
+    key_dims = _dims(values)
+    error = graph.error(values)
+    lam = LM_LAMBDA_INITIAL
+    for _ in range(int(params.max_iterations)):
+        linear = graph.linearize(values)
+        while True:
+            damped = linear.clone()
+            root = np.sqrt(lam)
+            for key, dim in key_dims:
+                damped.add(gtsam.JacobianFactor(key, root * np.eye(dim), np.zeros(dim),
+                                                gtsam.noiseModel.Unit.Create(dim)))
+            try:
+                delta = damped.optimize()
+            except RuntimeError:  # indefinite: damp harder
+                delta = None
+            if delta is not None:
+                candidate = values.retract(delta)
+                new_error = graph.error(candidate)
+                predicted = error - linear.error(delta)
+                if predicted > 0 and (error - new_error) / predicted > LM_MIN_MODEL_FIDELITY:
+                    lam = lam / LM_LAMBDA_FACTOR
+                    break
+            lam *= LM_LAMBDA_FACTOR
+            if lam > LM_LAMBDA_MAX:
+                return values  # no step lowers the cost: at the minimum
+        decrease = error - new_error
+        values, error = candidate, new_error
+        if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
+            break
+    return values
 
 
 def covariance(cov_fn, key, n):
@@ -84,7 +128,9 @@ class BatchBackend:
     def marginal(self, key, n):
         if self._marginals is None:
             try:
-                self._marginals = gtsam.Marginals(self.graph, self.estimate())
+                # the linear graph from Python's values: no copy per callback (as in LM)
+                estimate = self.estimate()
+                self._marginals = gtsam.Marginals(self.graph.linearize(estimate), estimate)
             except RuntimeError:
                 self._marginals = False  # singular: every covariance NaN
         return covariance(self._marginals.marginalCovariance if self._marginals else None,
