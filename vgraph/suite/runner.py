@@ -47,18 +47,18 @@ RESULTS_FILE = "results.csv"
 SUMMARY_FILE = "summary.md"
 
 
-#: vgraph's estimators the suite runs beside :data:`vgraph.compare.METHOD_NAMES`:
-#: (label, method, mode) of :func:`vgraph.pipeline.run_estimators`.
-EXTRA_ESTIMATORS = {"mle": ("MLE", "mle", "frame")}
+#: The per-frame baseline ``--quick`` runs beside ``vgraph compare``'s defaults.
+QUICK_EXTRA = ("mle",)
 #: The estimators scored against the graph's posterior bound (the others: per frame).
 GRAPH_ESTIMATORS = ("smoother", "isam2", "fixed-lag")
 
 
 def estimator_names():
-    """Every estimator the suite can run (vgraph's, the OpenCV peers, the MLE), in order."""
+    """Every estimator the suite can run (:data:`vgraph.compare.METHOD_NAMES`: vgraph's, the
+    MLE and the OpenCV peers), in order."""
     from vgraph.compare import METHOD_NAMES
 
-    return tuple(METHOD_NAMES) + tuple(m for m in EXTRA_ESTIMATORS if m not in METHOD_NAMES)
+    return tuple(METHOD_NAMES)
 
 
 def default_estimators(quick=False):
@@ -68,8 +68,7 @@ def default_estimators(quick=False):
     from vgraph.compare import DEFAULT_METHODS
 
     if quick:
-        return tuple(DEFAULT_METHODS) + tuple(m for m in EXTRA_ESTIMATORS
-                                              if m not in DEFAULT_METHODS)
+        return tuple(DEFAULT_METHODS) + tuple(m for m in QUICK_EXTRA if m not in DEFAULT_METHODS)
     return tuple(m for m in estimator_names() if m != "five-point-lmeds")
 
 
@@ -156,16 +155,10 @@ def run_task(task):
 
 def _run_estimator(log, name, clock):
     """(estimates, evaluation, CPU s) of one estimator on a log."""
-    from vgraph.compare import METHOD_NAMES, compare
+    from vgraph.compare import compare
 
-    if name in METHOD_NAMES:
-        result = compare(log, (name,), clock=clock)[name]
-        return result.estimates, result.errors, result.seconds
-    from vgraph.evaluate import evaluate
-    from vgraph.pipeline import run_estimators
-
-    run = run_estimators(log, [EXTRA_ESTIMATORS[name]], clock=clock)[EXTRA_ESTIMATORS[name][0]]
-    return run.estimates, evaluate(run.estimates, log.truth), run.seconds
+    result = compare(log, (name,), clock=clock)[name]
+    return result.estimates, result.errors, result.seconds
 
 
 def _crlb(task, log, estimates):
