@@ -255,8 +255,9 @@ class GraphEstimator:
         return self._run(log, progress)
 
     def _run(self, log, progress):
-        """The offline skeleton: stage one over every frame, the track screening (stage one
-        again without the inconsistent tracks, until the set of them settles), stage two."""
+        """The offline skeleton: stage one over every frame; with chords, stage one again with
+        their measured rotations (:mod:`vgraph.graph.attitude`); the track screening (stage one
+        again without the inconsistent tracks, until the set of them settles); stage two."""
         K, sigma = len(log.frames), log.sigma_flow
         run, rates = self._rates(log, progress, "rates")
         chords = run.chords_ending(rates, sigma)
@@ -288,7 +289,6 @@ class GraphEstimator:
         for k in progress_steps(K, "wind angles", progress):
             run.add_angles(k, sigma, *rates[k], extra=chords.get(k, ()))
         return [run.report(k, rates[k][0], rates[k][2]) for k in range(K)]
-
 
     def _rates(self, log, progress, stage, warm=None, keep=None, rotations=None, moving=None):
         """``(run, rates)``: a new run with stage one over every frame of ``log``, and each

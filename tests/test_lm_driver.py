@@ -1,0 +1,69 @@
+"""vgraph's Python-driven Levenberg-Marquardt (vgraph.graph.backends) against GTSAM's own."""
+from functools import partial
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import R, X
+
+from vgraph.graph import GraphParameters
+from vgraph.graph.backends import levenberg_marquardt
+
+
+def _range_error(target, this, values, H):
+    """|x - target| - 1: a ring of unit radius about ``target``, nonlinear in x."""
+    x = values.atVector(this.keys()[0])
+    d = x - target
+    n = np.linalg.norm(d)
+    if H is not None:
+        H[0] = (d / n).reshape(1, 3)
+    return np.array([n - 1.0])
+
+
+def _graph(rng):
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    truth = rng.normal(size=3)
+    for k in range(12):
+        target = truth + rng.normal(size=3) * 2.0
+        d = truth - target
+        noise = gtsam.noiseModel.Isotropic.Sigma(1, 0.01)
+        graph.add(gtsam.CustomFactor(noise, [X(0)], partial(_range_error,
+                                                              truth - d / np.linalg.norm(d))))
+    values.insert(X(0), truth + rng.normal(size=3) * 0.2)
+    # a rotation chain: priors and betweens, to exercise the manifold retraction
+    for k in range(5):
+        values.insert(R(k), gtsam.Rot3.Expmap(rng.normal(size=3) * 0.3))
+        if k:
+            graph.add(gtsam.BetweenFactorRot3(R(k - 1), R(k), gtsam.Rot3.Rz(0.1),
+                                              gtsam.noiseModel.Isotropic.Sigma(3, 0.01)))
+    graph.add(gtsam.PriorFactorRot3(R(0), gtsam.Rot3(), gtsam.noiseModel.Isotropic.Sigma(3, 0.01)))
+    return graph, values
+
+
+def test_the_python_driver_reaches_gtsams_minimum():
+    rng = np.random.default_rng(0)
+    params = GraphParameters(max_iterations=100)
+    for _ in range(5):
+        graph, values = _graph(rng)
+        ours = levenberg_marquardt(graph, values, params, free_dims=1)
+        lm = gtsam.LevenbergMarquardtParams()
+        lm.setMaxIterations(100)
+        lm.setRelativeErrorTol(1e-12)
+        lm.setAbsoluteErrorTol(1e-12)
+        theirs = gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
+        assert graph.error(ours) <= graph.error(theirs) + 1e-6
+        np.testing.assert_allclose(ours.atVector(X(0)), theirs.atVector(X(0)), atol=1e-6)
+        for k in range(5):
+            d = gtsam.Rot3.Logmap(ours.atRot3(R(k)).between(theirs.atRot3(R(k))))
+            assert np.linalg.norm(d) < 1e-6
+        assert graph.error(ours) < 0.01 * graph.error(values)
+
+
+def test_the_stopping_gain_counts_the_free_dimensions():
+    # the whole-graph gain (0.1 per dimension of 3 + 15) stops early; one dimension's does not
+    rng = np.random.default_rng(1)
+    graph, values = _graph(rng)
+    params = GraphParameters(max_iterations=100)
+    loose = levenberg_marquardt(graph, values, params, free_dims=10**6)
+    tight = levenberg_marquardt(graph, values, params, free_dims=1)
+    assert graph.error(tight) <= graph.error(loose)
+    assert graph.error(values) > graph.error(loose)
