@@ -255,12 +255,26 @@ class GraphEstimator:
         return self._run(log, progress)
 
     def _run(self, log, progress):
-        """The offline skeleton: stage one over every frame; with chords, stage one again with
-        their measured rotations (:mod:`vgraph.graph.attitude`); the track screening (stage one
-        again without the inconsistent tracks, until the set of them settles); stage two."""
+        """The offline skeleton: stage one over every frame; the track screening (stage one
+        again without the inconsistent tracks, until the set of them settles); with chords,
+        stage one again with their measured rotations (:mod:`vgraph.graph.attitude`); stage
+        two."""
         K, sigma = len(log.frames), log.sigma_flow
         run, rates = self._rates(log, progress, "rates")
         chords = run.chords_ending(rates, sigma)
+        rejected = set()
+        for _ in range(SCREENING_PASSES):
+            found = inconsistent_tracks(
+                log, rates, list(run.chords.values()) + run.screening_chords(rates, sigma))
+            if len(found ^ rejected) <= SCREENING_SETTLED * len(found):
+                break  # settled: the tracks on the edge of the test change nothing measurable
+            keep = untouched_frames(log, found ^ rejected)
+            rejected = found
+            log = log.without_tracks(rejected)
+            run, rates = self._rates(log, progress, "rates (screened)",
+                                     warm=[(r[0], r[1]) for r in rates], keep=keep)
+            chords = run.chords_ending(rates, sigma)
+        # The chords of the screened tracks: a drifting track would bend their rotations.
         rotations = run.rotation_factors()
         if rotations is not None and unexplained_frames(
                 run.chords.values(), np.array([r[0] for r in rates]),
@@ -272,20 +286,6 @@ class GraphEstimator:
                                      warm=[(r[0], r[1]) for r in rates], keep=[True] * K,
                                      rotations=rotations, moving=1)
             chords = run.chords_ending(rates, sigma)
-        rejected = set()
-        for _ in range(SCREENING_PASSES):
-            found = inconsistent_tracks(
-                log, rates, list(run.chords.values()) + run.screening_chords(rates, sigma))
-            if len(found ^ rejected) <= SCREENING_SETTLED * len(found):
-                break  # settled: the tracks on the edge of the test change nothing measurable
-            keep = untouched_frames(log, found ^ rejected)
-            rejected = found
-            log = log.without_tracks(rejected)
-            run, rates = self._rates(log, progress, "rates (screened)",
-                                     warm=[(r[0], r[1]) for r in rates], keep=keep,
-                                     rotations=rotations)
-            chords = run.chords_ending(rates, sigma)
-            rotations = run.rotation_factors()
         for k in progress_steps(K, "wind angles", progress):
             run.add_angles(k, sigma, *rates[k], extra=chords.get(k, ()))
         return [run.report(k, rates[k][0], rates[k][2]) for k in range(K)]
