@@ -45,7 +45,7 @@ TRACK_ERROR_P95_PX = 15.0
 ONE_FRAME_ERROR_MEDIAN_PX = 0.3
 RATE_RMS_RAD_S = 0.02               # each of p, q, r; 1.1 deg/s
 WIND_RMS_DEG = {"frame": 2.5, "smoother": 1.5}
-MIN_OK_FRACTION = 0.75              # of the 46 frames with status ok or contaminated
+MIN_OK_FRACTION = 0.75              # of the 46 frames with status ok (evaluated)
 
 
 @pytest.fixture(scope="module")
@@ -108,11 +108,8 @@ def test_rates_are_recovered_from_tracked_pixels(flight, mode):
     log = flight["tracked"]
     est = estimates_to_columns(estimate_log(log, method="j3", mode=mode))
     ev = evaluate(est, log.truth)
-    # Per-frame J3 may flag a frame (e.g. no_parallax) and leave its values out; most must be
-    # scored. (A `contaminated` frame, one that lost a quarter of its features to drifting
-    # tracks, keeps its values and is scored.)
-    n_scored = ev["n_ok"] + ev["by_status"].get("contaminated", 0)
-    assert n_scored >= MIN_OK_FRACTION * len(log.truth["t_s"]), ev["by_status"]
+    # Per-frame J3 may flag a frame (e.g. no_parallax) and leave it out; most must be ok.
+    assert ev["n_ok"] >= MIN_OK_FRACTION * len(log.truth["t_s"]), ev["skipped_by_status"]
     rms = {q: ev[q]["rms"] for q in ("p", "q", "r")}
     assert np.ptp(log.truth["p_rad_s"]) > 1.0                     # a real manoeuvre
     for q in ("p", "q", "r"):
