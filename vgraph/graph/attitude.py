@@ -21,6 +21,8 @@ from gtsam.symbol_shorthand import W
 
 from vgraph.factors import track_factors as tf
 
+from .chords import attitude_chain
+
 #: Sigma of the first attitude's prior, rad: it only fixes the gauge (nothing else sees it).
 GAUGE_SIGMA_RAD = 1e-3
 
@@ -90,7 +92,6 @@ def unexplained_frames(chords, omegas, t_s, R_body_paper):
     -------
     set of int
     """
-    from .chords import attitude_chain
     Rb = np.asarray(R_body_paper, float)
     out = set()
     for c in chords:
