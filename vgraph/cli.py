@@ -212,16 +212,9 @@ def build_parser():
     times.add_argument("--timestamps", metavar="FILE",
                        help="frame times: one per line in seconds, or EuRoC rows "
                             "timestamp_ns,filename")
-    p.add_argument("--mount", metavar="NAME",
-                   help="camera mount: nose, down, right, left or tail, or R_body_camera "
-                        "as 9 numbers row by row, r11,r12,...,r33 (default: the "
-                        "calibration's, Kalibr T_cam_imu or camera.yaml, else nose)")
-    p.add_argument("--camera", default="cam0", metavar="CAM",
-                   help="camera of a Kalibr camchain (default cam0)")
-    p.add_argument("--out", required=True, metavar="LOG")
-    p.add_argument("--force", action="store_true",
-                   help="replace an existing log in --out (its frames/, tracks, estimates)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_import_options(p, "camera mount: nose, down, right, left or tail, or R_body_camera as 9 "
+                           "numbers row by row, r11,r12,...,r33 (default: the calibration's, "
+                           "Kalibr T_cam_imu or camera.yaml, else nose)")
 
     p = sub.add_parser("import-ulog", help="turn a PX4 flight log (ULog) into truth.csv: rates, "
                                            "vane alpha/beta; with --video, also its frames on "
@@ -233,15 +226,8 @@ def build_parser():
     p.add_argument("--calib", metavar="FILE",
                    help="the video's calibration: OpenCV FileStorage YAML/XML, Kalibr "
                         "camchain, or a vgraph camera.yaml")
-    p.add_argument("--mount", metavar="NAME",
-                   help="camera mount, as for import-video (default: the calibration's, else "
-                        "nose)")
-    p.add_argument("--camera", default="cam0", metavar="CAM",
-                   help="camera of a Kalibr camchain (default cam0)")
-    p.add_argument("--out", required=True, metavar="LOG")
-    p.add_argument("--force", action="store_true",
-                   help="replace an existing log in --out (its frames/, tracks, estimates)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_import_options(p, "camera mount, as for import-video (default: the calibration's, "
+                           "else nose)")
 
     p = sub.add_parser("import-bag", help="turn a ROS 1 or ROS 2 bag's camera images (and its "
                                           "gyro, as rate truth) into a log")
@@ -254,16 +240,21 @@ def build_parser():
                    help="calibration: OpenCV FileStorage YAML/XML, Kalibr camchain (its "
                         "T_cam_imu also turns the gyro into body axes) or a vgraph "
                         "camera.yaml (default: the bag's CameraInfo)")
-    p.add_argument("--mount", metavar="NAME",
-                   help="camera mount, as for import-video (default: the calibration's, else "
-                        "nose)")
+    _add_import_options(p, "camera mount, as for import-video (default: the calibration's, "
+                           "else nose)")
+    return parser
+
+
+def _add_import_options(p, mount_help):
+    """The options every recording importer shares: the mount, the Kalibr camera, the output
+    log and how it is written."""
+    p.add_argument("--mount", metavar="NAME", help=mount_help)
     p.add_argument("--camera", default="cam0", metavar="CAM",
                    help="camera of a Kalibr camchain (default cam0)")
     p.add_argument("--out", required=True, metavar="LOG")
     p.add_argument("--force", action="store_true",
                    help="replace an existing log in --out (its frames/, tracks, estimates)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    return parser
 
 
 def _cmd_estimate(args):

@@ -72,7 +72,33 @@ def j1_grid(mu, nu, md, nd, T, A):
     s2 = g1 * g1 + g2 * g2
     s2 = np.maximum(s2, 1e-18 * np.max(s2, axis=1, keepdims=True))
     # e = e0 + B @ omega (foe_residual's form), then divided by s
-    s = np.sqrt(s2)
+    return rates_given_directions(md, nd, A, g1, g2, np.sqrt(s2))
+
+
+def rates_given_directions(md, nd, A, g1, g2, s):
+    """For each of K directions, the rates minimising a whitened Eq. 38 cost, and that cost.
+
+    Eq. 38 is linear in the rates for a fixed direction: per feature ``e = (e0 + B omega)``
+    with ``e0 = (md g2 - nd g1) / s``, so each direction's best rates are one 3x3 solve.
+
+    Parameters
+    ----------
+    md, nd : array, shape (N,)
+        The features' flow, 1/s.
+    A : array, shape (N, 2, 3)
+        Their rotational-flow matrix.
+    g1, g2 : array, shape (K, N)
+        ``mu t3 - t1`` and ``nu t3 - t2`` of each direction ``t``.
+    s : array, shape (K, N)
+        Each residual's divisor (its whitening scale).
+
+    Returns
+    -------
+    omega : array, shape (K, 3)
+        Rates, camera axes, rad/s.
+    cost : array, shape (K,)
+        Sum of the squared residuals at those rates.
+    """
     e0 = (md[None, :] * g2 - nd[None, :] * g1) / s
     B = (-A[None, :, 0, :] * g2[..., None] + A[None, :, 1, :] * g1[..., None]) / s[..., None]
     BtB = np.einsum("kni,knj->kij", B, B) + 1e-300 * np.eye(3)

@@ -32,6 +32,7 @@ from vgraph.factors.frames import wind_angles_from_velocity
 from vgraph.results import Status
 
 from .directions import sign_by_expansion
+from .j1 import rates_given_directions
 from .least_squares import levenberg_marquardt
 from .parallax import tangent_basis
 from .residuals import residual_function
@@ -89,13 +90,7 @@ def grid_costs(mu, nu, md, nd, A, T, weights=None, soft=GRID_SOFT_RADIUS):
     s = np.sqrt(g1 * g1 + g2 * g2 + soft * soft)
     if weights is not None:
         s = s / weights[None, :]
-    e0 = (md[None, :] * g2 - nd[None, :] * g1) / s
-    B = (-A[None, :, 0, :] * g2[..., None] + A[None, :, 1, :] * g1[..., None]) / s[..., None]
-    BtB = np.einsum("kni,knj->kij", B, B) + 1e-300 * np.eye(3)
-    Bte = np.einsum("kni,kn->ki", B, e0)
-    omega = -np.linalg.solve(BtB, Bte[..., None])[..., 0]
-    cost = np.einsum("kn,kn->k", e0, e0) + np.einsum("ki,ki->k", Bte, omega)
-    return omega, cost
+    return rates_given_directions(md, nd, A, g1, g2, s)
 
 
 def _grid_starts(cost, count):
