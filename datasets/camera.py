@@ -201,18 +201,22 @@ class CameraModel:
         xn, yn = self.normalise(px)
         return np.arctan(np.hypot(xn, yn))
 
-    def image_ray_angle_rad(self):
-        """Largest angle between the optical axis and the ray of a pixel on the image's
-        border (inf if some border pixel has no ray), rad."""
+    def border_pixels(self, n=65):
+        """Pixels along the image's outer edge (pixel centres at integers, so the edge is at
+        -0.5 and width - 0.5): ``n`` per side, shape (4 n, 2), px."""
         w, h = self.width, self.height
-        s = np.linspace(0.0, 1.0, 65)
-        border = np.concatenate([
+        s = np.linspace(0.0, 1.0, n)
+        return np.concatenate([
             np.column_stack([s * w - 0.5, np.full_like(s, -0.5)]),
             np.column_stack([s * w - 0.5, np.full_like(s, h - 0.5)]),
             np.column_stack([np.full_like(s, -0.5), s * h - 0.5]),
             np.column_stack([np.full_like(s, w - 0.5), s * h - 0.5]),
         ])
-        angle = self.ray_angle_rad(border)
+
+    def image_ray_angle_rad(self):
+        """Largest angle between the optical axis and the ray of a pixel on the image's
+        border (inf if some border pixel has no ray), rad."""
+        angle = self.ray_angle_rad(self.border_pixels())
         return float(np.max(angle)) if np.all(np.isfinite(angle)) else float("inf")
 
 

@@ -330,15 +330,7 @@ def _undistorted_bounds(camera, margin=0.1):
     Points far outside the field of view can fold back into the image through the distortion
     polynomial; only points inside this box (slightly widened) are projected.
     """
-    w, h = camera.width, camera.height
-    s = np.linspace(0.0, 1.0, 65)
-    border = np.concatenate([
-        np.column_stack([s * w - 0.5, np.full_like(s, -0.5)]),
-        np.column_stack([s * w - 0.5, np.full_like(s, h - 0.5)]),
-        np.column_stack([np.full_like(s, -0.5), s * h - 0.5]),
-        np.column_stack([np.full_like(s, w - 0.5), s * h - 0.5]),
-    ])
-    xn, yn = camera.normalise(border)
+    xn, yn = camera.normalise(camera.border_pixels())
     dx, dy = margin * (xn.max() - xn.min()), margin * (yn.max() - yn.min())
     return xn.min() - dx, xn.max() + dx, yn.min() - dy, yn.max() + dy
 
