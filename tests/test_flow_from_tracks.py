@@ -87,6 +87,63 @@ def test_central_differences_converge_at_second_order(synthetic_log):
     assert 3.5 < np.median(e2 / e1) < 4.5 and 3.5 < np.median(e4 / e2) < 4.5
 
 
+def test_fourth_order_differences_converge_at_fourth_order(synthetic_log):
+    # As above, with order=4: interior features (two neighbours each side) lose a factor ~16
+    # per halving of dt, and are far closer to the truth than the 3-point differences.
+    log = synthetic_log(n_frames=121, fps=120.0, n_points=100)
+    errs, errs2 = {}, {}
+    for step in (1, 2, 4):
+        keep = log.tracks["frame"] % step == 0
+        tracks = {c: v[keep] for c, v in log.tracks.items()}
+        e, e2 = {}, {}
+        f4, f2 = (flows_from_tracks(tracks, log.camera, order=o) for o in (4, 2))
+        for j in range(2, len(f4) - 2):
+            ff, ff2 = f4[j], f2[j]
+            if ff.frame % 8 or ff.frame < 16 or ff.frame > 104:
+                continue
+            _, _, mu_dot, nu_dot, _ = _exact(log, ff.frame, ff)
+            for tid, ei, ei2 in zip(ff.track_id, np.hypot(ff.mu_dot - mu_dot, ff.nu_dot - nu_dot),
+                                    np.hypot(ff2.mu_dot - mu_dot, ff2.nu_dot - nu_dot)):
+                e[(ff.frame, tid)], e2[(ff.frame, tid)] = ei, ei2
+        errs[step], errs2[step] = e, e2
+    common = sorted(set(errs[1]) & set(errs[2]) & set(errs[4]))
+    assert len(common) > 500
+    e1, e2, e4 = (np.array([errs[s][key] for key in common]) for s in (1, 2, 4))
+    assert 12.0 < np.median(e2 / e1) < 20.0 and 12.0 < np.median(e4 / e2) < 20.0
+    second = np.array([errs2[4][key] for key in common])
+    assert np.median(second / e4) > 10.0
+
+
+def test_fourth_order_is_exact_on_quartic_tracks_with_uneven_steps():
+    cam = CameraModel.from_fov(100, 80)
+    times = np.array([0.0, 0.1, 0.25, 0.3, 0.5, 0.55, 0.7])
+    xn = lambda t: 0.1 + 0.3 * t - 0.8 * t**2 + 0.6 * t**3 - 0.9 * t**4  # noqa: E731
+    yn = lambda t: -0.05 + 0.2 * t + 0.5 * t**2 - 0.4 * t**3 + 0.7 * t**4  # noqa: E731
+    dx = lambda t: 0.3 - 1.6 * t + 1.8 * t**2 - 3.6 * t**3  # noqa: E731
+    dy = lambda t: 0.2 + 1.0 * t - 1.2 * t**2 + 2.8 * t**3  # noqa: E731
+    rows = [(k, t, 7, cam.cx + cam.fx * xn(t), cam.cy + cam.fy * yn(t))
+            for k, t in enumerate(times)]
+    f4 = flows_from_tracks(_tracks(rows), cam, order=4)
+    f2 = flows_from_tracks(_tracks(rows), cam, order=2)
+    for k in range(2, len(times) - 2):   # 5-point: exact
+        assert f4[k].nu_dot[0] == pytest.approx(dx(times[k]), abs=1e-10)
+        assert f4[k].mu_dot[0] == pytest.approx(-dy(times[k]), abs=1e-10)
+        assert abs(f2[k].nu_dot[0] - dx(times[k])) > 1e-3  # the 3-point is not
+    for k in (1, len(times) - 2):       # one neighbour each side: the 3-point, as order=2
+        assert f4[k].nu_dot[0] == f2[k].nu_dot[0] and f4[k].mu_dot[0] == f2[k].mu_dot[0]
+
+
+def test_central_weights_and_order_checked():
+    from vgraph.flow import central_weights
+
+    dt = 1.0 / 30.0
+    w = central_weights(np.array([[-2.0, -1.0, 0.0, 1.0, 2.0]]) * dt)
+    np.testing.assert_allclose(w * 12 * dt, [[1, -8, 0, 8, -1]], atol=1e-12)
+    with pytest.raises(ValueError, match="order must be one of"):
+        flows_from_tracks(_tracks([(0, 0.0, 1, 1.0, 1.0)]), CameraModel.from_fov(100, 80),
+                          order=3)
+
+
 def _tracks(rows):
     frame, t, tid, x, y = (np.array(c) for c in zip(*rows))
     return {"frame": frame.astype(int), "t_s": t.astype(float), "track_id": tid.astype(int),

@@ -155,6 +155,14 @@ def build_parser():
     p = sub.add_parser("demo", help="the paper's Section V on the built-in paper scenario")
     p.add_argument("--out", default="demo_out", metavar="DIR",
                    help="directory for logs, tables and figures (default demo_out)")
+    p.add_argument("--seeds", type=_non_negative_int, default=None, metavar="N",
+                   help="noise seeds of the Monte Carlo Table 2, run into DIR/monte_carlo "
+                        "(default 20; 0: none); finished runs there are skipped")
+    p.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                   help="worker processes of the Monte Carlo's local Dask cluster "
+                        "(default: the machine's cores)")
+    p.add_argument("--serial", action="store_true",
+                   help="the Monte Carlo in this process, without Dask")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("track", help="track features in a log's frames/ into tracks.csv")
@@ -442,9 +450,13 @@ def _cmd_scenarios(args):
 
 
 def _cmd_demo(args):
-    from vgraph.demo import run_demo
+    from vgraph.demo import MONTE_CARLO_SEEDS, run_demo
 
-    run_demo(args.out, progress=not args.quiet)
+    if args.workers and args.serial:
+        raise UserError("--serial runs in this process: drop --workers")
+    seeds = MONTE_CARLO_SEEDS if args.seeds is None else args.seeds
+    run_demo(args.out, progress=not args.quiet, seeds=seeds,
+             dispatch="serial" if args.serial else None, workers=args.workers)
 
 
 def _cmd_track(args):

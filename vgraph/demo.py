@@ -2,7 +2,11 @@
 
 Simulates the F-16 flight noise-free and with 0.5 px of uniform pixel noise, runs the paper's
 per-frame J1, J2, J3 and the J3 factor graph (the offline smoother with its long-baseline
-chords, the same without them, and the causal fixed-lag smoother), prints Tables 1-3 beside the paper's numbers and writes the figures (Figs. 6, 8-14).
+chords, the same without them, and the causal fixed-lag smoother), prints Tables 1-3 beside the
+paper's numbers and writes the figures (Figs. 6, 8-14). The paper's noisy Table 2 rests on one
+noise draw; the demo then repeats the noisy case over many seeds (:func:`monte_carlo`, through
+the scenario suite's runner and Dask) and prints each estimator's RMS as a mean with its 95%
+confidence interval beside the Cramér-Rao bound.
 """
 import sys
 import time
@@ -32,6 +36,14 @@ PAPER_TWO_NORM = {
               "J2": (0.4323, 0.6296, 0.7359, 10.8991, 13.2984),
               "J3": (0.3495, 0.5204, 0.5996, 13.2852, 12.3931)},
 }
+#: Estimators of the Monte Carlo table (suite names, :func:`vgraph.suite.runner.estimator_names`)
+#: and their labels in the demo's tables.
+MONTE_CARLO_ESTIMATORS = (("j1", "J1"), ("j2", "J2"), ("j3", "J3"),
+                          ("smoother", "J3 smoother"), ("fixed-lag", "J3 fixed-lag"))
+#: Noise seeds of the Monte Carlo table by default: enough for a 95% interval of about
+#: +-0.47 standard deviations of a seed's RMS (t(0.975, 19) / sqrt(20)).
+MONTE_CARLO_SEEDS = 20
+
 #: The paper's Table 3: MATLAB CPU seconds for the 20 s manoeuvre (noise-free, noisy).
 PAPER_CPU_S = {"J1": (9383.7, 9492.5), "J2": (1678.3, 1995.1), "J3": (680.3, 791.4)}
 
@@ -128,7 +140,94 @@ def write_figures(out_dir, cases, city):
     return paths
 
 
-def run_demo(out_dir="demo_out", progress=True, scenario="paper", noise_px=0.5, seed=0):
+def monte_carlo(out_dir, scenario="paper", noise_px=0.5, seeds=MONTE_CARLO_SEEDS,
+                dispatch=None, workers=None, progress=True):
+    """The noisy case over ``seeds`` noise draws: every Monte Carlo estimator on each.
+
+    Runs through :func:`vgraph.suite.runner.run_suite` (a Dask ``LocalCluster`` by default), so
+    ``out_dir`` gets its ``results.csv`` and ``summary.md``, and a second call skips the runs
+    already there. Seed ``s`` draws the noise of run ``s``; the flight is the scenario's.
+
+    Parameters
+    ----------
+    out_dir : path
+    scenario : str
+        Shipped scenario name or YAML path.
+    noise_px : float
+        Half-width of the uniform pixel noise, px.
+    seeds : int
+        Noise draws, seeds ``0 .. seeds - 1``.
+    dispatch, workers
+        As :func:`vgraph.suite.runner.run_suite` (``"serial"``: in this process).
+    progress : bool
+
+    Returns
+    -------
+    list of dict
+        The rows of ``results.csv`` (SI units).
+    """
+    from vgraph.datasets.scenario import load_scenario
+    from vgraph.suite.entries import entry_from_dict
+    from vgraph.suite.runner import run_suite
+
+    duration = load_scenario(scenario).duration_s
+    base = str(scenario) if not Path(str(scenario)).suffix else str(Path(scenario).resolve())
+    entry = entry_from_dict({
+        "name": f"demo-{Path(str(scenario)).stem}", "base": base,
+        "summary": f"vgraph demo's noisy case: {noise_px} px uniform noise",
+        "duration_s": duration, "noise": {"px": float(noise_px), "kind": "uniform"}},
+        source=f"<vgraph demo: {scenario}>")
+    rows, _ = run_suite([entry], range(int(seeds)), [n for n, _ in MONTE_CARLO_ESTIMATORS],
+                        out_dir, dispatch=dispatch, workers=workers, progress=progress)
+    return rows
+
+
+def format_monte_carlo_table(rows, title=""):
+    """Table 2 over seeds: per estimator, the RMS error (mean +- 95% half-width across seeds),
+    its Cramér-Rao bound, the efficiency RMS / CRLB and the share of errors within 3 sigma.
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`monte_carlo`'s rows.
+    title : str
+    """
+    from vgraph.suite.summary import summarize
+
+    groups = {(g["estimator"], g["quantity"]): g for g in summarize(rows)}
+    labels = [(name, label) for name, label in MONTE_CARLO_ESTIMATORS
+              if (name, "p") in groups]
+    seeds = max((groups[(n, "p")]["seeds"] for n, _ in labels), default=0)
+    deg = 180.0 / np.pi
+
+    def cells(name, key, factor, digits, width):
+        out = []
+        for q in QUANTITIES:
+            mean, half, _ = groups[(name, q)][key]
+            text = "-" if not np.isfinite(mean) else f"{mean * factor:.{digits}f}" + (
+                f"±{half * factor:.{digits}f}" if np.isfinite(half) else "")
+            out.append(f"{text:>{width}s}")
+        return "".join(out)
+
+    lines = [title, f"RMS error over {seeds} noise seeds, mean ± 95% interval (p, q, r in deg/s; "
+             "alpha, beta in deg)",
+             f"{'method':14s}" + "".join(f"{q:>16s}" for q in QUANTITIES) + "   failed runs"]
+    for name, label in labels:
+        failed = groups[(name, "p")]["failed"]
+        lines.append(f"{label:14s}" + cells(name, "rms", deg, 3, 16) + f"   {failed:>11d}")
+    lines.append("Cramér-Rao bound (RMS of its sigma over the frames scored): per frame for "
+                 "J1-J3, the graph's posterior bound for the smoothers")
+    for name, label in labels:
+        lines.append(f"{label:14s}" + cells(name, "crlb", deg, 3, 16))
+    lines.append("efficiency RMS / CRLB | share of errors within 3 sigma, %")
+    for name, label in labels:
+        lines.append(f"{label:14s}" + cells(name, "efficiency", 1.0, 2, 11) + "   |"
+                     + cells(name, "within_3sigma", 100.0, 0, 8))
+    return "\n".join(lines)
+
+
+def run_demo(out_dir="demo_out", progress=True, scenario="paper", noise_px=0.5, seed=0,
+             seeds=MONTE_CARLO_SEEDS, dispatch=None, workers=None):
     """Simulate, estimate, evaluate; print the tables and write logs, estimates and figures.
 
     Parameters
@@ -144,6 +243,11 @@ def run_demo(out_dir="demo_out", progress=True, scenario="paper", noise_px=0.5, 
         Half-width of the uniform pixel noise of the noisy case, px.
     seed : int
         Seed of the pixel noise.
+    seeds : int
+        Noise draws of the Monte Carlo table (:func:`monte_carlo`, into ``out_dir/monte_carlo``);
+        0 skips it.
+    dispatch, workers
+        Of the Monte Carlo runs, as :func:`vgraph.suite.runner.run_suite`.
 
     Returns
     -------
@@ -172,8 +276,17 @@ def run_demo(out_dir="demo_out", progress=True, scenario="paper", noise_px=0.5, 
         format_error_table(cases[1], PAPER_TWO_NORM["noisy"],
                            f"Table 2: {noise_px} px uniform pixel noise"),
         format_cpu_table(cases, float(t[-1] - t[0]))])
-    print(text)
+    print(text, flush=True)
     (out / "tables.txt").write_text(text + "\n")
+    if seeds:
+        _say(f"Monte Carlo: the noisy case over {seeds} noise seeds", progress)
+        rows = monte_carlo(out / "monte_carlo", scenario, noise_px, seeds, dispatch=dispatch,
+                           workers=workers, progress=progress)
+        mc = format_monte_carlo_table(
+            rows, f"Table 2 over {seeds} seeds: {noise_px} px uniform pixel noise")
+        print("\n" + mc)
+        text += "\n\n" + mc
+        (out / "tables.txt").write_text(text + "\n")
     _say("writing figures", progress)
     for path in write_figures(out, cases, city):
         print(f"wrote {path}")

@@ -83,7 +83,41 @@ JUMP_STEP_SHARE = 0.5
 MIN_CENTRAL_FEATURES = 5
 
 
-def flows_from_tracks(tracks, camera, one_sided="fallback"):
+#: Orders of accuracy :func:`flows_from_tracks` offers: 3-point (2) and 5-point (4) central
+#: differences.
+DIFFERENCE_ORDERS = (2, 4)
+
+
+def central_weights(h):
+    """Weights of the derivative at the middle of ``M`` samples (Lagrange interpolation).
+
+    Parameters
+    ----------
+    h : array, shape (N, M)
+        Each row's sample times relative to the instant of the derivative (one of them 0, at
+        column ``M // 2``), s; non-uniform steps allowed.
+
+    Returns
+    -------
+    w : array, shape (N, M)
+        ``sum_j w[:, j] x_j`` is the derivative of the polynomial through the samples, 1/s:
+        exact for polynomials of degree ``M - 1``, error O(dt^(M-1)).
+    """
+    h = np.asarray(h, dtype=float)
+    n, m = h.shape
+    c = m // 2
+    w = np.empty_like(h)
+    for j in range(m):
+        others = [i for i in range(m) if i != j]
+        den = np.prod([h[:, j] - h[:, i] for i in others], axis=0)
+        if j == c:  # L_c'(0) = sum over the others of 1 / (0 - h_i)
+            w[:, j] = sum(1.0 / (-h[:, i]) for i in others)
+        else:       # L_j'(0) = prod over i != j, c of (0 - h_i) / prod over i != j of (h_j - h_i)
+            w[:, j] = np.prod([-h[:, i] for i in others if i != c], axis=0) / den
+    return w
+
+
+def flows_from_tracks(tracks, camera, one_sided="fallback", order=2):
     """Optical flow of every tracked feature at every frame, by finite differences of its track.
 
     Pixels are undistorted and normalised with ``camera.normalise`` and mapped to the paper's
@@ -107,6 +141,13 @@ def flows_from_tracks(tracks, camera, one_sided="fallback"):
     camera : vgraph.datasets.camera.CameraModel
     one_sided : {"fallback", "always", "never"}
         When one-sided differences are used (see above).
+    order : {2, 4}
+        4: a feature seen at the two previous and the two next frames gets the 5-point central
+        difference instead (error O(dt^4), :func:`central_weights`); others as above. Its flow
+        noise is 1.34 times the 3-point's for the same pixel noise (weights
+        (1, -8, 0, 8, -1) / 12 against (-1, 0, 1) / 2), so it pays only where the flow's
+        third derivative, not the pixel noise, sets the error: noise-free or near noise-free
+        tracks (docs/tuning.md#the-noise-free-floor).
 
     Returns
     -------
@@ -124,6 +165,9 @@ def flows_from_tracks(tracks, camera, one_sided="fallback"):
     """
     if one_sided not in ("fallback", "always", "never"):
         raise ValueError(f"one_sided must be 'fallback', 'always' or 'never', got {one_sided!r}")
+    if order not in DIFFERENCE_ORDERS:
+        raise ValueError(f"order must be one of {DIFFERENCE_ORDERS}, got {order!r}")
+    accuracy = order  # the name ``order`` is the sort below
     missing = [c for c in TRACK_COLUMNS if c not in tracks]
     if missing:
         raise ValueError(f"tracks lack column(s) {', '.join(missing)}")
@@ -186,6 +230,15 @@ def flows_from_tracks(tracks, camera, one_sided="fallback"):
         w_next = a / (b * (a + b))
         mu_dot[c] = w_prev * mu_s[c - 1] + w_here * mu_s[c] + w_next * mu_s[c + 1]
         nu_dot[c] = w_prev * nu_s[c - 1] + w_here * nu_s[c] + w_next * nu_s[c + 1]
+    if accuracy == 4:
+        wide = np.zeros(n, dtype=bool)   # two linked neighbours on each side
+        wide[2:-2] = central[2:-2] & has_prev[1:-3] & has_next[3:-1]
+        c = np.flatnonzero(wide)
+        if len(c):
+            offsets = np.arange(-2, 3)
+            w = central_weights(t_s[c[:, None] + offsets] - t_s[c][:, None])
+            mu_dot[c] = np.sum(w * mu_s[c[:, None] + offsets], axis=1)
+            nu_dot[c] = np.sum(w * nu_s[c[:, None] + offsets], axis=1)
     back = np.flatnonzero(has_prev & ~has_next)
     mu_dot[back] = (mu_s[back] - mu_s[back - 1]) / h1[back]
     nu_dot[back] = (nu_s[back] - nu_s[back - 1]) / h1[back]
