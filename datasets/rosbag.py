@@ -23,8 +23,10 @@ Rate truth, from ``imu_topic``
     rotated into body axes: ``omega_body = R_body_camera @ R_cam_imu @ omega_imu`` when the
     calibration is a Kalibr camchain with ``T_cam_imu`` (the IMU being the one calibrated
     with this camera; without a ``mount`` option the camera's mount is Kalibr's own,
-    ``R_body_camera = R_cam_imu^T``, so the IMU's axes are the body's). Otherwise the IMU's
-    axes are taken as the body's (x nose, y right wing, z down), as the result says.
+    ``R_body_camera = R_cam_imu^T``, so the IMU's axes are the body's). Otherwise by
+    ``imu_axes``: ``"frd"`` (the default: the IMU's axes are the body's, x nose, y right wing,
+    z down), ``"flu"`` (ROS REP 103's body axes, x forward, y left, z up: y and z change sign),
+    or ``R_body_imu`` itself; the result says which.
 
 Nothing is half-written: the log is assembled beside ``out_dir`` and moved in once complete.
 """
@@ -39,7 +41,7 @@ from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, TRU
                                        LogFormatError, check_log_directory, frame_file,
                                        staged_log, write_camera, write_frames, write_truth)
 # the frames are written as import-video writes a video's: grey PNGs at its compression level
-from vgraph.datasets.video import PNG_COMPRESSION, camera_with_mount
+from vgraph.datasets.video import PNG_COMPRESSION, camera_with_mount, rotation_from_entries
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
@@ -73,7 +75,8 @@ class BagImport:
     mount : str
         ``"option"``, ``"calibration"`` or ``"default"`` (the nose).
     imu_axes : str or None
-        ``"kalibr T_cam_imu"`` (rotated into body axes) or ``"taken as body"``.
+        ``"kalibr T_cam_imu"`` (rotated into body axes), ``"taken as body"``, ``"frd"``,
+        ``"flu"`` or ``"option"`` (an ``R_body_imu`` given).
     time_source : str
         ``"header"`` (``header.stamp``) or ``"bag"`` (receive times).
     n_imu_dropped : int
@@ -209,16 +212,34 @@ def _grey(where, msg, kind):
     return cv2.cvtColor(np.ascontiguousarray(img.reshape(h, w, ch)), code)
 
 
-def _imu_rotation(cal, cam, has_calib):
+#: ``R_body_imu`` of the IMU axis conventions ``imu_axes`` names: FRD (the body's own) and
+#: ROS REP 103's FLU (x forward, y left, z up).
+IMU_AXES = {"frd": np.eye(3), "flu": np.diag([1.0, -1.0, -1.0])}
+
+
+def _imu_rotation(cal, cam, has_calib, imu_axes=None):
     """``R_body_imu`` (3, 3) and how it was found."""
-    if has_calib and cal.format == "kalibr" and cal.has_mount:
+    kalibr = has_calib and cal.format == "kalibr" and cal.has_mount
+    if kalibr and imu_axes is not None:
+        raise ValueError("the Kalibr camchain's T_cam_imu already relates the IMU to the camera: "
+                         "drop the IMU axes option (give the camera's mount instead)")
+    if kalibr:
         # Kalibr's camera mount is R_cam_imu^T, so R_cam_imu is its transpose
         return cam.R_body_camera @ cal.camera.R_body_camera.T, "kalibr T_cam_imu"
-    return np.eye(3), "taken as body"
+    if imu_axes is None:
+        return np.eye(3), "taken as body"
+    if isinstance(imu_axes, str) and "," not in imu_axes:
+        if imu_axes.lower() not in IMU_AXES:
+            raise ValueError(f"IMU axes must be {' or '.join(IMU_AXES)} or R_body_imu as 9 "
+                             f"numbers, row by row, got {imu_axes!r}")
+        return IMU_AXES[imu_axes.lower()].copy(), imu_axes.lower()
+    R = rotation_from_entries(imu_axes, f"IMU axes must be {' or '.join(IMU_AXES)} or "
+                              "R_body_imu as 9 numbers, row by row, forming a rotation")
+    return R, "option"
 
 
 def import_bag(path, image_topic, out_dir, imu_topic=None, calib=None, mount=None,
-               camera="cam0", force=False, progress=False):
+               camera="cam0", force=False, progress=False, imu_axes=None):
     """Turn a ROS bag's camera images (and gyro) into a log directory (without tracks).
 
     Parameters
@@ -241,6 +262,9 @@ def import_bag(path, image_topic, out_dir, imu_topic=None, calib=None, mount=Non
         Replace an old log in ``out_dir`` (once the import has succeeded).
     progress : bool
         Progress bar on stderr.
+    imu_axes : {"frd", "flu"}, array (3, 3) or str, optional
+        The IMU's axes where no Kalibr ``T_cam_imu`` gives them (module docstring): a name, or
+        ``R_body_imu`` (an array, or nine entries row by row); default FRD.
 
     Returns
     -------
@@ -276,7 +300,7 @@ def import_bag(path, image_topic, out_dir, imu_topic=None, calib=None, mount=Non
             else:
                 source = cal.format
             cam, mount_source = camera_with_mount(cal, mount)
-            R_body_imu, imu_axes = _imu_rotation(cal, cam, calib is not None)
+            R_body_imu, imu_axes = _imu_rotation(cal, cam, calib is not None, imu_axes)
             with staged_log(out_dir) as log:
                 frames, by_bag = _write_frames(path, reader, img_conns, kind, image_topic, cam,
                                                log, calib if calib is not None else source,

@@ -211,17 +211,38 @@ def camera_with_mount(cal, mount):
     if isinstance(mount, str) and "," not in mount:
         R = mount_rotation(mount)
     else:
-        try:
-            # "r11,r12,...,r33": R_body_camera's nine entries, row by row.
-            R = np.array([float(x) for x in mount.split(",")] if isinstance(mount, str)
-                         else mount, dtype=float).reshape(3, 3)
-        except (TypeError, ValueError):
-            R = None
-        if R is None or not np.all(np.isfinite(R)) or not axes.is_rotation(R, tol=1e-6):
-            raise ValueError(f"mount must be a name or R_body_camera as 9 numbers, row by row, "
-                             f"forming a rotation (columns: the camera's x, y, z in body "
-                             f"axes), got {mount!r}")
+        R = rotation_from_entries(mount, "mount must be a name or R_body_camera as 9 numbers, "
+                                  "row by row, forming a rotation (columns: the camera's x, y, z "
+                                  "in body axes)")
     return replace(cal.camera, R_body_camera=R), "option"
+
+
+def rotation_from_entries(value, message):
+    """A rotation matrix from an array or its nine entries row by row (``"r11,...,r33"``).
+
+    Parameters
+    ----------
+    value : str or array_like, shape (3, 3)
+    message : str
+        The ValueError's text, ``got VALUE`` appended.
+
+    Returns
+    -------
+    array, shape (3, 3)
+
+    Raises
+    ------
+    ValueError
+        Not nine finite numbers forming a rotation (to 1e-6).
+    """
+    try:
+        R = np.array([float(x) for x in value.split(",")] if isinstance(value, str)
+                     else value, dtype=float).reshape(3, 3)
+    except (TypeError, ValueError):
+        R = None
+    if R is None or not np.all(np.isfinite(R)) or not axes.is_rotation(R, tol=1e-6):
+        raise ValueError(f"{message}, got {value!r}")
+    return R
 
 
 def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, camera="cam0",

@@ -189,6 +189,38 @@ def test_encodings_and_kalibr_extrinsic(tmp_path, ros, encoding, compressed):
     _check_gyro(tmp_path / "kalibr")
 
 
+def test_imu_axes_option_turns_a_rep103_gyro_into_body_axes(tmp_path, capsys):
+    bag = write_bag(tmp_path / "f.bag", 1)
+    base = ["import-bag", str(bag), "--image-topic", "/cam0/image_raw", "--imu-topic", "/imu0",
+            "--quiet"]
+    assert main(base + ["--R-body-imu", "flu", "--out", str(tmp_path / "flu")]) == 0
+    assert "rotated from ROS REP 103 axes" in capsys.readouterr().out
+    _check_gyro(tmp_path / "flu", np.diag([1.0, -1.0, -1.0]))   # q and r change sign
+    R = MOUNTS["right"] @ MOUNTS["nose"].T                      # any rotation, as 9 numbers
+    text = ",".join(f"{x:.17g}" for x in R.ravel())
+    assert main(base + ["--R-body-imu", text, "--out", str(tmp_path / "m")]) == 0
+    _check_gyro(tmp_path / "m", R)
+    for bad, message in (("up", "IMU axes must be frd or flu or R_body_imu"),
+                         ("1,0,0,0,1,0,0,0,2", "forming a rotation")):
+        err = _one_line_error(capsys, base + ["--R-body-imu", bad, "--out", str(tmp_path / "x")])
+        assert message in err
+        assert not (tmp_path / "x").exists()
+
+
+def test_imu_axes_refused_beside_a_kalibr_extrinsic(tmp_path):
+    bag = write_bag(tmp_path / "f.bag", 1, info=False)
+    chain = tmp_path / "camchain.yaml"
+    chain.write_text("cam0:\n  T_cam_imu:\n" + "".join(
+        f"  - [{float(r[0])!r}, {float(r[1])!r}, {float(r[2])!r}, 0.0]\n"
+        for r in MOUNTS["nose"].T) + "  - [0.0, 0.0, 0.0, 1.0]\n  camera_model: pinhole\n"
+        "  distortion_coeffs: [0, 0, 0, 0]\n  distortion_model: radtan\n"
+        f"  intrinsics: [50.0, 50.0, 31.5, 23.5]\n  resolution: [{W}, {H}]\n")
+    with pytest.raises(ValueError, match="T_cam_imu already relates the IMU"):
+        import_bag(bag, "/cam0/image_raw", tmp_path / "log", imu_topic="/imu0", calib=chain,
+                   imu_axes="flu")
+    assert not (tmp_path / "log").exists()
+
+
 def test_zero_stamps_fall_back_to_bag_times(tmp_path):
     bag = write_bag(tmp_path / "z.bag", 1, stamp_zero=True, imu=False)
     r = import_bag(bag, "/cam0/image_raw", tmp_path / "log")

@@ -248,6 +248,10 @@ def build_parser():
                    help="calibration: OpenCV FileStorage YAML/XML, Kalibr camchain (its "
                         "T_cam_imu also turns the gyro into body axes) or a vgraph "
                         "camera.yaml (default: the bag's CameraInfo)")
+    p.add_argument("--R-body-imu", dest="imu_axes", metavar="AXES",
+                   help="the gyro's axes where no Kalibr T_cam_imu gives them: frd (x nose, "
+                        "y right wing, z down; the default), flu (ROS REP 103: x forward, "
+                        "y left, z up), or R_body_imu as r11,...,r33")
     _add_import_options(p, "camera mount, as for import-video (default: the calibration's, "
                            "else nose)")
     return parser
@@ -536,15 +540,19 @@ def _cmd_import_bag(args):
 
     r = import_bag(args.path, args.image_topic, args.out, imu_topic=args.imu_topic,
                    calib=args.calib, mount=args.mount, camera=args.camera, force=args.force,
-                   progress=not args.quiet)
+                   progress=not args.quiet, imu_axes=args.imu_axes)
     times = "header stamps" if r.time_source == "header" else "the bag's receive times " \
         "(the images' header stamps are 0)"
     print(f"ROS {r.ros_version} bag: {len(r.frames['frame'])} frames "
           f"({r.image_type.split('/')[-1]}), times from {times}, {r.calibration} calibration, "
           f"mount from {r.mount}")
     if r.truth is not None:
-        axes = "rotated into body axes by Kalibr's T_cam_imu" if r.imu_axes != "taken as body" \
-            else "the IMU's axes taken as the body's (x nose, y right wing, z down)"
+        axes = {"kalibr T_cam_imu": "rotated into body axes by Kalibr's T_cam_imu",
+                "taken as body": "the IMU's axes taken as the body's (x nose, y right wing, z "
+                                 "down; --R-body-imu flu for ROS REP 103 axes)",
+                "frd": "the IMU's axes the body's (--R-body-imu frd)",
+                "flu": "rotated from ROS REP 103 axes (x forward, y left, z up) into body axes",
+                "option": "rotated into body axes by --R-body-imu"}[r.imu_axes]
         dropped = f", {r.n_imu_dropped} samples left out" if r.n_imu_dropped else ""
         print(f"truth: {len(r.truth['t_s'])} gyro samples from {args.imu_topic}, {axes}"
               f"{dropped}")
