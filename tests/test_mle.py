@@ -122,3 +122,21 @@ def test_cli_estimate_frame_mle(synthetic_log_dir, capsys):
     assert main(["estimate", str(directory), "--method", "mle", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "per-frame solve" in err and len(err.strip().splitlines()) == 1
+
+
+def test_grid_spread_follows_the_likelihood_over_the_grid():
+    """A flat cost spreads the rates and angles as the grid's own spread; one direction far
+    below the rest (by 200 chi-square units) takes all the weight: no spread."""
+    rng = np.random.default_rng(4)
+    R = np.eye(3)
+    T = mle.MLE_GRID
+    omega = rng.normal(0.0, 0.01, (len(T), 3))
+    flat = np.zeros(len(T))
+    s_w, s_a = mle.grid_spread(omega, flat, T, 1.0, R)
+    np.testing.assert_allclose(s_w, omega.std(axis=0), rtol=1e-12)
+    angles = np.column_stack([np.arctan2(T[:, 2], T[:, 0]), np.arcsin(T[:, 1])])
+    np.testing.assert_allclose(s_a, angles.std(axis=0), rtol=1e-9)
+    sharp = np.full(len(T), 200.0)
+    sharp[17] = 0.0
+    s_w, s_a = mle.grid_spread(omega, sharp, T, 1.0, R)
+    assert np.all(s_w < 1e-12) and np.all(s_a < 1e-12)

@@ -93,6 +93,44 @@ def grid_costs(mu, nu, md, nd, A, T, weights=None, soft=GRID_SOFT_RADIUS):
     return rates_given_directions(md, nd, A, g1, g2, s)
 
 
+def grid_spread(omega, cost, T, s2, R_body_paper):
+    """Spread of the rates and wind angles over the grid's directions, by their likelihood.
+
+    Where parallax is weak the cost is nearly flat across the cone, and the local Hessian at
+    the minimum sees only its own valley: the spread of every direction's best rates (and
+    angles), each weighed by ``exp(-chi^2 / 2)`` with ``chi^2 = (cost - min cost) / s2``, is
+    what the frame cannot tell apart. Where the minimum is sharper than the grid's spacing one
+    direction takes all the weight and the spread is zero (the local sigmas stand).
+
+    Parameters
+    ----------
+    omega : array, shape (K, 3)
+        Each direction's best rates, paper camera axes, rad/s (:func:`grid_costs`).
+    cost : array, shape (K,)
+        Their costs, in the units of ``s2``.
+    T : array, shape (K, 3)
+        The directions, paper camera axes.
+    s2 : float
+        Variance of one residual.
+    R_body_paper : array, shape (3, 3)
+
+    Returns
+    -------
+    sigma_omega : array, shape (3,)
+        Body axes, rad/s.
+    sigma_angles : array, shape (2,)
+        alpha, beta, rad.
+    """
+    chi2 = (cost - np.min(cost)) / s2
+    w = np.exp(-0.5 * chi2)
+    w /= w.sum()
+    wb = omega @ R_body_paper.T
+    d = wb - w @ wb
+    ang = np.column_stack(wind_angles_from_velocity(T @ R_body_paper.T))
+    da = ang - w @ ang
+    return np.sqrt(w @ (d * d)), np.sqrt(w @ (da * da))
+
+
 def _grid_starts(cost, count):
     """Indices of the ``count`` lowest local minima of the grid's costs."""
     is_min = np.all(cost[:, None] <= cost[_NEIGHBOURS], axis=1)
@@ -249,6 +287,8 @@ def solve_mle(flow, A, R_body_paper, options, dt_s=None, warm=None):
     if not np.isfinite(s2):
         sol.status = Status.NO_PARALLAX if sol.status == Status.OK else sol.status
         return sol
+    spread_omega, spread_angles = grid_spread(omega_g, cost_g, T, s2, R)
+    sol.sigma_omega = np.maximum(sol.sigma_omega, spread_omega)
     dt_dp = sign * direction(res.x[3:], True)[1]
     Jw = wind_angle_jacobian(R @ t) @ R @ dt_dp
     cov = Jw @ C[3:, 3:] @ Jw.T
@@ -269,6 +309,7 @@ def solve_mle(flow, A, R_body_paper, options, dt_s=None, warm=None):
     # noise-corrected information bound backs it (infinite where parallax is noise alone)
     with np.errstate(divide="ignore", invalid="ignore"):
         sig = np.maximum(sig, wind_sigma_bound(mu, nu, mu_T, nu_T, omega, t, R, s2, A))
+    sig = np.maximum(sig, spread_angles)
     sig[~np.isfinite(sig)] = np.inf
     sol.sigma_alpha, sol.sigma_beta = (float(x) for x in sig)
     # a minimum on the cone's wall is held there by the wall, not by the data
