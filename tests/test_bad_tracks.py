@@ -68,3 +68,65 @@ def test_one_gross_observation_moves_nothing_beyond_its_noise(clean_run):
 def test_a_frame_cannot_be_thinned_below_its_unknowns():
     with pytest.raises(ValueError, match="max_features .* must be at least min_features"):
         GraphParameters(max_features=1)
+
+
+def _retracked(log, frame_offset, share_every=2):
+    """``log``'s tracks with every ``share_every``-th track given a new id from
+    ``frame_offset`` frames on: a tracker that re-detects half of its features mid-flight, so
+    new tracks (some of them drifting) arrive among tested ones."""
+    tracks = dict(log.tracks)
+    late = tracks["frame"] >= tracks["frame"].min() + frame_offset
+    tracks["track_id"] = tracks["track_id"] + 100000 * (late & (tracks["track_id"] % share_every == 0))
+    return tracks
+
+
+def test_fixed_lag_keeps_new_tracks_on_probation():
+    """Causal screening: once a chord has tested some tracks, a frame's stage one uses only
+    tested ones (when at least ``min_features`` are), stage two likewise; before any chord,
+    every track not left out."""
+    from vgraph.datasets.synthetic import make_synthetic_log
+    from vgraph.graph.prepare import prepare_log
+    from vgraph.graph.screening import CausalScreening
+
+    log = make_synthetic_log(n_frames=12, n_points=60, noise_px=0.5, seed=3)
+    flows = log_flows(log)
+    prepared = prepare_log(flows, log.camera, GraphParameters(max_features=400), causal=True)
+    screening = CausalScreening(prepared)
+    ids = prepared.flows[5].track_id
+    screening.screen(5)
+    assert np.array_equal(prepared.frames[5].flow.track_id, ids)  # nothing tested yet
+    tested, rejected = ids[: len(ids) // 2], ids[:3]
+    screening.chord_ledger.add(tested, np.zeros(len(tested)))  # as a chord's residuals would
+    screening.rejected |= set(rejected.tolist())
+    screening.screen(6)
+    used = prepared.frames[6].flow.track_id
+    assert set(used.tolist()) == set(tested.tolist()) - set(rejected.tolist())
+    assert prepared.left_out[6] == 3
+    mask = screening.tested(prepared.flows[6].track_id)
+    assert set(prepared.flows[6].track_id[mask].tolist()) == set(used.tolist())
+    # too few tested tracks for a frame's five unknowns: every track not left out
+    screening.chord_ledger = type(screening.chord_ledger)()
+    screening.chord_ledger.add(ids[3:5], np.zeros(2))
+    screening.screen(7)
+    assert set(prepared.frames[7].flow.track_id.tolist()) == (
+        set(prepared.flows[7].track_id.tolist()) - set(rejected.tolist()))
+
+
+def test_fixed_lag_rates_under_drifting_new_tracks(clean_run):
+    """The fixed-lag smoother on a log whose tracker re-detects half its features mid-flight,
+    20% of all tracks drifting at 10-50 px/s: rates within 1.5x of the clean log's RMS (a
+    floor of 0.05 deg/s). Not asserted: 90% within 3 sigma, which the causal q and the angles
+    miss on this log even clean (docs/tuning.md#track-screening-bad-tracks)."""
+    from vgraph.graph import FixedLagEstimator
+
+    log = clean_run[0]
+    tracks = _retracked(log, 30)
+    size = (log.camera.width, log.camera.height)
+    runs = []
+    for t in (tracks, drift_tracks(tracks, 0.2, seed=2, image_size=size)[0]):
+        flows = log_flows(FlightLog(None, log.camera, t, log.truth))
+        cols = estimates_to_columns(FixedLagEstimator(lag_s=1.0).estimate(flows, log.camera))
+        runs.append(evaluate(cols, log.truth))
+    clean, drift = runs
+    for q in ("p", "q", "r"):
+        assert drift[q]["rms"] <= 1.5 * max(clean[q]["rms"], np.deg2rad(0.05)), q

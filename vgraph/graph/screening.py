@@ -219,10 +219,11 @@ class CausalScreening:
 
     Per frame: :meth:`screen` leaves the tracks found so far out of the frame before it is
     added; :meth:`record` adds the frame's residuals at its estimate (and the chords ending at
-    it) to the ledgers and tests the frame's tracks. A track found stays out. Stage two takes
-    only tracks that have passed a chord's test, where most have (:meth:`tested`): a drift too
-    slow to show in a frame's flow shows over a chord, and its fake parallax would otherwise
-    steer alpha and beta until then.
+    it) to the ledgers and tests the frame's tracks. A track found stays out. Both stages take
+    only tracks that have passed a chord's test (:meth:`admitted`, :meth:`tested`): a drifting
+    track is found a median 4 frames after it appears (20% drifting tracks on the paper
+    flight, 90% within 13), and until then it would bend the rates, and its fake parallax
+    alpha and beta.
     """
 
     def __init__(self, log):
@@ -232,24 +233,53 @@ class CausalScreening:
 
     def tested(self, track_ids):
         """Mask of ``track_ids`` (N,) tested against a chord and not left out, shape (N,); or,
-        where fewer than half of them have been tested (tracks that do not last, flows given
-        without their tracks), those not left out."""
+        before any chord has been measured (the log's first frames, tracks too short for any
+        chord), those not left out.
+
+        Untested tracks stay out even where most of a frame's are new (a new stretch of scene
+        coming into view): there, on the paper flight with 20% drifting tracks, the fallback
+        to untested tracks made the drifting ones 15 of a frame's 16 parallax features."""
         seen, ids = self.chord_ledger.slot, np.asarray(track_ids).tolist()
         kept = np.array([i not in self.rejected for i in ids], dtype=bool)
-        tested = kept & np.array([i in seen for i in ids], dtype=bool)
-        return tested if 2 * tested.sum() >= len(ids) else kept
+        if not seen:
+            return kept
+        return kept & np.array([i in seen for i in ids], dtype=bool)
 
     def screen(self, k):
-        """Replace frame ``k`` of the log by itself without the tracks found so far."""
+        """Replace frame ``k`` of the log by itself without the tracks found so far, and
+        without those still on probation where enough have passed (:meth:`admitted`)."""
         log = self.log
         ids = log.flows[k].track_id
-        if self.rejected and len(ids):
-            bad = np.isin(ids, np.fromiter(self.rejected, dtype=np.int64,
-                                           count=len(self.rejected)))
-            if bad.any():
-                log.frames[k] = prepare_frame(k, log.flows[k].subset(~bad), log.params,
-                                              log.R_body_paper)
-                log.left_out[k] = int(bad.sum())
+        if not len(ids):
+            return
+        bad = self._rejected_mask(ids)
+        use = self.admitted(ids, bad)
+        if not use.all():
+            log.frames[k] = prepare_frame(k, log.flows[k].subset(use), log.params,
+                                          log.R_body_paper)
+        log.left_out[k] = int(bad.sum())
+
+    def _rejected_mask(self, ids):
+        if not self.rejected:
+            return np.zeros(len(ids), dtype=bool)
+        return np.isin(ids, np.fromiter(self.rejected, dtype=np.int64, count=len(self.rejected)))
+
+    def admitted(self, track_ids, rejected):
+        """Mask of the tracks stage one may use at a frame, shape (N,).
+
+        ``track_ids`` (N,) the frame's tracks, ``rejected`` (N,) bool: those left out. A new
+        track is on probation until it has been tested against a chord (it is still tested
+        against the flow and the chords meanwhile, at estimates it did not pull): the tracks
+        tested and not left out, where at least ``min_features`` are; otherwise (the log's
+        first frames, a scene all new) every track not left out.
+        """
+        kept = ~np.asarray(rejected, dtype=bool)
+        seen = self.chord_ledger.slot
+        if not seen:
+            return kept
+        tested = kept & np.array([i in seen for i in np.asarray(track_ids).tolist()],
+                                 dtype=bool)
+        return tested if tested.sum() >= self.log.params.min_features else kept
 
     def record(self, k, omega_body, t_cam, sigma_flow, chords=()):
         """Add frame ``k``'s evidence at its estimate; ``chords``: those ending at ``k`` (None
