@@ -318,3 +318,30 @@ def test_valley_search_only_on_weak_parallax(monkeypatch):
     off = prepare_log(far, cam, GraphParameters(pixel_noise_px=0.5, valley_search_deg=0.0))
     assert initial.valley_candidates(off.frames[1], off, off.sigma_flow, omega, t) == []
     assert prepare_log(far, cam, GraphParameters(), causal=True).valley_search_deg == 0.0
+
+
+def test_the_fixed_lag_rate_walk_is_huber():
+    """Resolved per mode: Huber at CAUSAL_RATE_WALK_HUBER sigmas in a causal run (a 10-sigma
+    step costs k |x| - k^2 / 2, not x^2 / 2), Gaussian offline; a bad threshold is refused."""
+    import gtsam
+    from gtsam.symbol_shorthand import W
+
+    from vgraph.graph.parameters import CAUSAL_RATE_WALK_HUBER
+    from vgraph.graph.priors import rate_walk
+
+    cam = _camera()
+    flows, *_ = _flows(cam, n_frames=3, n_features=60, sigma_px=0.5, seed=7)
+    params = GraphParameters(pixel_noise_px=0.5)
+    causal = prepare_log(flows, cam, params, causal=True)
+    offline = prepare_log(flows, cam, params)
+    assert causal.rate_walk_huber == CAUSAL_RATE_WALK_HUBER
+    assert offline.rate_walk_huber == np.inf
+    sigma = np.sqrt(params.rate_psd * causal.dt_s[1])
+    values = gtsam.Values()
+    values.insert(W(0), np.zeros(3))
+    values.insert(W(1), np.array([10.0 * sigma, 0.0, 0.0]))
+    k = CAUSAL_RATE_WALK_HUBER
+    assert rate_walk(1, offline).error(values) == pytest.approx(0.5 * 10.0 ** 2)
+    assert rate_walk(1, causal).error(values) == pytest.approx(k * 10.0 - 0.5 * k ** 2)
+    with pytest.raises(ValueError, match="rate_walk_huber"):
+        GraphParameters(rate_walk_huber=0.0)

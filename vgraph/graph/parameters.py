@@ -43,6 +43,10 @@ DEFAULT_VALLEY_SEARCH_DEG = 12.0
 #: but add model error (speed taken constant, attitudes from the rates over the pair)
 #: (docs/tuning.md#long-baseline-chords).
 DEFAULT_CHORD_LAG_S = 1.5
+#: ``rate_walk_huber`` of the fixed-lag smoother when None, step sigmas: a causal estimate cannot
+#: see a manoeuvre's far side, and with a Gaussian walk it lagged the end of the paper flight's
+#: 200 deg/s^2 roll by up to 13 sigma (docs/tuning.md#track-screening-bad-tracks).
+CAUSAL_RATE_WALK_HUBER = 3.0
 #: Offline, stage one is solved again without the tracks inconsistent with its estimate
 #: (:mod:`vgraph.graph.screening`) at most this many times, until the set of them settles.
 SCREENING_PASSES = 2
@@ -127,6 +131,10 @@ class GraphParameters:
         graph alone; :mod:`vgraph.graph.chords`). Default None: :data:`DEFAULT_CHORD_LAG_S`
         offline, 0 for the fixed-lag smoother, whose window must be longer than the chords
         and whose time budget they do not yet fit. docs/tuning.md#long-baseline-chords
+    rate_walk_huber : float or None
+        Huber threshold on the rates' random walk, in step sigmas (``inf``: Gaussian). Default
+        None: Gaussian offline, :data:`CAUSAL_RATE_WALK_HUBER` for the fixed-lag smoother.
+        docs/tuning.md#track-screening-bad-tracks
     chord_rotations : bool
         With chords: stage one is solved once more with attitude keys, each chord's measured
         relative rotation tying the rates' integral over the pair (:mod:`vgraph.graph.attitude`).
@@ -155,6 +163,7 @@ class GraphParameters:
     min_wind_features: int = 5
     valley_search_deg: float | None = None
     chord_lag_s: float | None = None
+    rate_walk_huber: float | None = None
     chord_rotations: bool = True
 
     def __post_init__(self):
@@ -175,6 +184,9 @@ class GraphParameters:
                                                  and self.chord_lag_s >= 0):
             raise ValueError(f"GraphParameters.chord_lag_s must be None or non-negative and "
                              f"finite, got {self.chord_lag_s!r}")
+        if self.rate_walk_huber is not None and not self.rate_walk_huber > 0:  # inf: Gaussian
+            raise ValueError(f"GraphParameters.rate_walk_huber must be None or positive, "
+                             f"got {self.rate_walk_huber!r}")
         if not (self.max_wind_sigma_rad > 0):  # inf allowed: never no_parallax
             raise ValueError(f"GraphParameters.max_wind_sigma_rad must be positive, "
                              f"got {self.max_wind_sigma_rad!r}")

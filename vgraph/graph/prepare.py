@@ -10,7 +10,7 @@ from vgraph.flow import FrameFlow
 
 from .initial import solve_frame
 from .noise import estimated_flow_noise, pixels_per_flow
-from .parameters import (DEFAULT_CHORD_LAG_S, DEFAULT_VALLEY_SEARCH_DEG, FALLBACK_PIXEL_NOISE_PX,
+from .parameters import (CAUSAL_RATE_WALK_HUBER, DEFAULT_CHORD_LAG_S, DEFAULT_VALLEY_SEARCH_DEG, FALLBACK_PIXEL_NOISE_PX,
                          GraphParameters)
 
 
@@ -68,6 +68,8 @@ class PreparedLog:
     params : GraphParameters
     chord_lag_s : float
         ``params.chord_lag_s`` resolved for the mode, s (0: no chords).
+    rate_walk_huber : float
+        ``params.rate_walk_huber`` resolved for the mode, step sigmas (``inf``: Gaussian).
     flows : tuple of FrameFlow
         Every flow's finite features before thinning (what the track screening tests).
     left_out : list of int
@@ -85,6 +87,7 @@ class PreparedLog:
     chord_lag_s: float = 0.0
     flows: tuple = ()
     left_out: list = field(default_factory=list)
+    rate_walk_huber: float = np.inf
 
     def without_tracks(self, rejected):
         """The log with the tracks ``rejected`` (a set of ids, replacing any set this log left
@@ -150,8 +153,11 @@ def prepare_log(flows, camera, params, causal=False):
     chord = params.chord_lag_s
     if chord is None:
         chord = 0.0 if causal else DEFAULT_CHORD_LAG_S
+    walk = params.rate_walk_huber
+    if walk is None:
+        walk = CAUSAL_RATE_WALK_HUBER if causal else np.inf
     return PreparedLog(frames, R, dt, focal, sigma_flow, float(search), params,
-                       float(chord), flows, [0] * len(frames))
+                       float(chord), flows, [0] * len(frames), float(walk))
 
 
 def prepare_frame(k, flow, params, R_body_paper):

@@ -17,10 +17,14 @@ def chain_start(key, x0, sigma):
 
 
 def rate_walk(k, log):
-    """``W(k) - W(k-1) ~ N(0, rate_psd dt_k)``, rad/s."""
+    """``W(k) - W(k-1) ~ N(0, rate_psd dt_k)``, rad/s; with a finite ``log.rate_walk_huber``
+    a Huber kernel at that many sigmas, so that a manoeuvre's steps outweigh the walk less."""
     sigma = np.sqrt(log.params.rate_psd * log.dt_s[k])
-    return gtsam.BetweenFactorVector(W(k - 1), W(k), np.zeros(3),
-                                     gtsam.noiseModel.Isotropic.Sigma(3, sigma))
+    noise = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
+    if np.isfinite(log.rate_walk_huber):
+        noise = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Huber.Create(log.rate_walk_huber), noise)
+    return gtsam.BetweenFactorVector(W(k - 1), W(k), np.zeros(3), noise)
 
 
 def angle_walk(k, log):
