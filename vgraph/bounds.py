@@ -313,7 +313,9 @@ def posterior_bound(truths, camera, sigma_px, params=None, errors_in_variables=T
     t_s = np.array([ft.t_s for ft in truths])
     dt = np.diff(t_s, prepend=t_s[0] - (np.median(np.diff(t_s)) if len(t_s) > 1 else 1.0))
     # the priors module reads the walk's settings and times from a prepared log
-    log = SimpleNamespace(params=params, dt_s=dt, frames=[SimpleNamespace(t_s=x) for x in t_s])
+    # (Gaussian walk: the bound is the linear-Gaussian posterior, as the offline smoother's)
+    log = SimpleNamespace(params=params, dt_s=dt, frames=[SimpleNamespace(t_s=x) for x in t_s],
+                          rate_walk_huber=np.inf)
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     has_t, last = [], None
     for k, ft in enumerate(truths):
