@@ -116,7 +116,7 @@ def test_fixed_lag_rates_under_drifting_new_tracks(clean_run):
     """The fixed-lag smoother on a log whose tracker re-detects half its features mid-flight,
     20% of all tracks drifting at 10-50 px/s: rates within 1.5x of the clean log's RMS (a
     floor of 0.05 deg/s). Not asserted: 90% within 3 sigma, which the causal q and the angles
-    miss on this log even clean (docs/tuning.md#track-screening-bad-tracks)."""
+    miss on this log even clean (docs/tuning.md#fixed-lag-under-drifting-tracks)."""
     from vgraph.graph import FixedLagEstimator
 
     log = clean_run[0]

@@ -45,7 +45,8 @@ DEFAULT_VALLEY_SEARCH_DEG = 12.0
 DEFAULT_CHORD_LAG_S = 1.5
 #: ``rate_walk_huber`` of the fixed-lag smoother when None, step sigmas: a causal estimate cannot
 #: see a manoeuvre's far side, and with a Gaussian walk it lagged the end of the paper flight's
-#: 200 deg/s^2 roll by up to 13 sigma (docs/tuning.md#track-screening-bad-tracks).
+#: 200 deg/s^2 roll, by up to 13 sigma where the screening had left out 40% of the tracks
+#: (docs/tuning.md#fixed-lag-under-drifting-tracks).
 CAUSAL_RATE_WALK_HUBER = 3.0
 #: Offline, stage one is solved again without the tracks inconsistent with its estimate
 #: (:mod:`vgraph.graph.screening`) at most this many times, until the set of them settles.
@@ -134,7 +135,7 @@ class GraphParameters:
     rate_walk_huber : float or None
         Huber threshold on the rates' random walk, in step sigmas (``inf``: Gaussian). Default
         None: Gaussian offline, :data:`CAUSAL_RATE_WALK_HUBER` for the fixed-lag smoother.
-        docs/tuning.md#track-screening-bad-tracks
+        docs/tuning.md#fixed-lag-under-drifting-tracks
     chord_rotations : bool
         With chords: stage one is solved once more with attitude keys, each chord's measured
         relative rotation tying the rates' integral over the pair (:mod:`vgraph.graph.attitude`).
