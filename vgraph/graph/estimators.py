@@ -327,6 +327,9 @@ class FixedLagEstimator(GraphEstimator):
 
     The estimate reported at frame ``k`` is the window's estimate of frame ``k`` right after
     frame ``k`` was added: it never uses later frames. The valley search is off by default.
+    The track screening runs causally (:class:`vgraph.graph.screening.CausalScreening`: a new
+    track is used once a chord has tested it), and the rates' walk has a Huber kernel
+    (``GraphParameters.rate_walk_huber``): a causal estimate cannot see a manoeuvre's far side.
 
     Parameters
     ----------
