@@ -22,6 +22,7 @@ from vgraph.results import FrameEstimate, Status
 from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
 from .attitude import relative_rotation_factor, unexplained_frames
 from .chords import chord_factor, measure_chord
+from .consistency import frame_disagreement, largest, widened
 from .noise import CausalFlowNoise
 from .parameters import (NOISE_WARMUP_S, SCREENING_PASSES, SCREENING_SETTLED,
                          GraphParameters)
@@ -370,7 +371,7 @@ class FixedLagEstimator(GraphEstimator):
         run = TwoStageRun(log, self.backend(), self.backend())
         noise = CausalFlowNoise(log, self.noise_warmup_s)
         screening = CausalScreening(log)
-        out = []
+        out, recent = [], []
         for k in progress_steps(K, "frames", progress):
             sigma = noise.at(k)
             screening.screen(k)
@@ -383,7 +384,14 @@ class FixedLagEstimator(GraphEstimator):
                              tested + [run.screening_chord_ending_at(k, sigma)])
             run.add_angles(k, sigma, omega, t_cam, rate_cov, extra=chords,
                            tracks=screening.tested)
-            out.append(run.report(k, omega, rate_cov))
+            est = run.report(k, omega, rate_cov)
+            # the window may carry a valley its frames no longer support: say how far off,
+            # for as long as the contradicting frame is inside the window
+            off = frame_disagreement(log.frames[k], sigma, log.params, omega, t_cam)
+            if off is not None:
+                recent.append((log.frames[k].t_s, off))
+            recent = [(t, d) for t, d in recent if log.frames[k].t_s - t < self.lag_s]
+            out.append(widened(est, largest(d for _, d in recent)) if recent else est)
             run.angles.update_previous(run.angle_backend.estimate().atVector(A(k)))
             run.angles.forget(k)
         return out
