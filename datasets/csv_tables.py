@@ -627,8 +627,9 @@ def replace_file(path, text, newline=None, check=None):
     Parameters
     ----------
     path : str
-    text : str or bytes
-        Written as UTF-8 (bytes: as they are, e.g. a PNG).
+    text : str, bytes or iterable of str
+        Written as UTF-8 (bytes: as they are, e.g. a PNG); an iterable's pieces are written as
+        they come, so a large file need never be whole in memory.
     newline : str, optional
         As :func:`open` (``""`` writes ``\\n`` untranslated).
     check : callable, optional
@@ -653,7 +654,8 @@ def replace_file(path, text, newline=None, check=None):
         binary = isinstance(text, bytes)
         with (os.fdopen(fd, "wb") if binary
               else os.fdopen(fd, "w", newline=newline, encoding="utf-8")) as f:
-            f.write(text)
+            for piece in ((text,) if isinstance(text, (str, bytes)) else text):
+                f.write(piece)
             f.flush()
             # mkstemp makes the file 0600; give it the mode a plain open() would have.
             os.fchmod(f.fileno(), _new_file_mode())
@@ -715,24 +717,37 @@ def check_output_file(path):
                               "writable location")
 
 
+#: Rows formatted at a time by :func:`write_csv`: the text of a long table (tens of bytes a
+#: row, and several times that as Python strings) is never whole in memory.
+WRITE_BLOCK_ROWS = 1 << 15
+
+
 def write_csv(path, names, table):
     """Write columns ``names`` of ``table`` as a CSV file (header, then one line per row).
+
+    The rows are formatted and written :data:`WRITE_BLOCK_ROWS` at a time; the file appears
+    only once whole (:func:`replace_file`).
 
     Raises
     ------
     LogFormatError
         A value that would need CSV quoting (comma, quote or newline).
     """
-    cols = []
-    for name in names:
-        try:
-            cols.append(_format_column(table[name]))
-        except ValueError as exc:
-            raise LogFormatError(f"{path}: column {name}: {exc}") from None
-    text = ",".join(names) + "\n"
-    if cols and cols[0]:
-        text += "\n".join(map(",".join, zip(*cols))) + "\n"
-    replace_file(path, text, newline="")
+    columns = [table[name] for name in names]
+    n_rows = len(columns[0]) if columns else 0
+
+    def pieces():
+        yield ",".join(names) + "\n"
+        for start in range(0, n_rows, WRITE_BLOCK_ROWS):
+            cols = []
+            for name, column in zip(names, columns):
+                try:
+                    cols.append(_format_column(column[start:start + WRITE_BLOCK_ROWS]))
+                except ValueError as exc:
+                    raise LogFormatError(f"{path}: column {name}: {exc}") from None
+            yield "\n".join(map(",".join, zip(*cols))) + "\n"
+
+    replace_file(path, pieces(), newline="")
 
 
 def extra_names(table, known):

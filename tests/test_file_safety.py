@@ -52,6 +52,25 @@ def test_written_file_has_normal_permissions_and_no_temp_is_left(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]
 
 
+def test_csv_written_in_blocks_is_the_same_file(tmp_path, monkeypatch):
+    """Rows are formatted a block at a time; the file does not depend on the block size, and a
+    bad value in a late block leaves the old file and no temp file."""
+    rng = np.random.default_rng(0)
+    table = {"i": np.arange(10), "x": rng.normal(size=10), "s": [f"w{k}" for k in range(10)]}
+    whole, blocks = tmp_path / "whole.csv", tmp_path / "blocks.csv"
+    write_csv(whole, list(table), table)
+    monkeypatch.setattr(csv_tables, "WRITE_BLOCK_ROWS", 3)
+    write_csv(blocks, list(table), table)
+    assert blocks.read_bytes() == whole.read_bytes()
+    lines = whole.read_text().splitlines()
+    assert lines[0] == "i,x,s" and len(lines) == 11 and lines[-1].startswith("9,")
+    table["s"][8] = "a,b"
+    with pytest.raises(csv_tables.LogFormatError, match=r"blocks\.csv: column s"):
+        write_csv(blocks, list(table), table)
+    assert blocks.read_bytes() == whole.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blocks.csv", "whole.csv"]
+
+
 def test_failed_check_removes_the_temp_file_and_keeps_the_old_file(tmp_path):
     out = tmp_path / "out.txt"
     out.write_text("old\n")
