@@ -1,19 +1,24 @@
 """Video import + tracking speed and memory on one core, and MP4 against PNG frames.
 
 The paper flight (or its first ``--seconds``) is simulated and rendered at 640 x 480 once, the
-frames encoded as MP4 (``cv2.VideoWriter``, mp4v) with an OpenCV calibration file, then:
+frames encoded (``cv2.VideoWriter``; by default mp4v in .mp4, the only MP4 encoder this
+opencv-python-headless has) with an OpenCV calibration file, then:
 
-1. speed: ``import_video`` (decode + grey PNG write) and ``track_log`` (PNG read + KLT, 300
-   features) on the MP4, each timed ``--repeats`` times in this one process with OpenCV on one
-   thread; the medians are printed as frames/s of wall and of CPU time;
-2. memory: peak RSS (``VmHWM``) of a fresh process importing and tracking the first quarter of
-   the video and the whole video, so growth with the video's length shows;
-3. accuracy: ``track`` + ``estimate`` (smoother) on the imported MP4 frames and on the rendered
-   PNG frames themselves, rates RMS against the truth, and their ratio.
+1. speed: ``import_video`` (decode + grey frame write, ``--frame-format``) and ``track_log``
+   (frame read + KLT) on the video, each timed ``--repeats`` times in this one process with
+   OpenCV on one thread; the medians are printed as frames/s of wall and of CPU time, and the
+   issue's target (import + track >= 60 frames/s of CPU time) as PASS or FAIL;
+2. memory: peak RSS (``VmHWM``) of a fresh process importing and tracking a video of 60 and
+   of 360 frames (the rendered frames played forwards, then backwards, as often as needed);
+   PASS if the longer one's peak is within 10 % of the shorter one's;
+3. accuracy: ``track`` + ``estimate`` (smoother) on the imported video's frames and on the
+   rendered PNG frames themselves, rates RMS against the truth, and their ratio; PASS if the
+   ratio (p, q, r together) is at most 1.3.
 
 Usage: ``python benchmarks/bench_video.py [--seconds 20] [--repeats 3] [--dir DIR]
-[--max-features N --window PX --levels N]`` (the tracker's settings; default its defaults). A
-``--dir`` that already holds the rendered flight (``png/``) is reused.
+[--codec mp4v|MJPG|VP90|FFV1] [--frame-format pgm|png] [--max-features N --window PX --levels N
+--refill-below F --fb-levels N]`` (the tracker's settings; default its defaults). A ``--dir``
+that already holds the rendered flight (``png/``) is reused.
 """
 import os
 
@@ -35,6 +40,15 @@ import numpy as np  # noqa: E402
 cv2.setNumThreads(1)
 
 RATES = ("p", "q", "r")
+#: Encoders this opencv-python-headless's FFmpeg writes, and their containers (no H.264, HEVC
+#: or AV1 encoder is built in; VideoWriter's quality property and OPENCV_FFMPEG_WRITER_OPTIONS
+#: change nothing for these).
+CODECS = {"mp4v": ".mp4", "MJPG": ".avi", "VP90": ".webm", "FFV1": ".mkv"}
+#: Issue 10's targets.
+TARGET_FRAMES_PER_S = 60.0
+TARGET_RMS_RATIO = 1.3
+MEMORY_FRAMES = (60, 360)
+MEMORY_GROWTH = 1.10
 
 
 def render_flight(root, seconds):
@@ -57,12 +71,18 @@ def render_flight(root, seconds):
     return png, sc.camera, float(sc.fps)
 
 
-def write_video(png, camera, fps, path, n=None):
+def write_video(png, camera, fps, path, codec="mp4v", n=None):
+    """Encode the rendered frames (or ``n`` of them, played forwards then backwards)."""
     from vgraph.datasets.flightlog import read_frames
 
-    files = read_frames(png / "frames.csv")["file"][:n]
-    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps,
+    files = list(read_frames(png / "frames.csv")["file"])
+    if n is not None:
+        bounce = files + files[-2:0:-1]
+        files = [bounce[k % len(bounce)] for k in range(n)]
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), fps,
                         (camera.width, camera.height))
+    if not w.isOpened():
+        raise SystemExit(f"cv2.VideoWriter cannot write {codec} to {path}")
     for f in files:
         w.write(cv2.cvtColor(cv2.imread(str(png / f), cv2.IMREAD_GRAYSCALE), cv2.COLOR_GRAY2BGR))
     w.release()
@@ -93,7 +113,7 @@ import cv2, json, sys
 cv2.setNumThreads(1)
 from vgraph.datasets.video import import_video
 from vgraph.tracker import track_log
-import_video(sys.argv[1], sys.argv[2], sys.argv[3], force=True)
+import_video(sys.argv[1], sys.argv[2], sys.argv[3], force=True, frame_format=sys.argv[5])
 track_log(sys.argv[3], **json.loads(sys.argv[4]))
 peak = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:"))
 print(json.dumps({"peak_rss_mb": peak / 1024}))
@@ -108,9 +128,15 @@ def main():
     ap.add_argument("--max-features", type=int)
     ap.add_argument("--window", type=int)
     ap.add_argument("--levels", type=int)
+    ap.add_argument("--refill-below", type=float)
+    ap.add_argument("--fb-levels", type=int)
+    ap.add_argument("--codec", choices=sorted(CODECS), default="mp4v")
+    ap.add_argument("--frame-format", choices=("pgm", "png"), default="pgm")
     args = ap.parse_args()
     options = {k: v for k, v in (("max_features", args.max_features),
-                                 ("win_size_px", args.window), ("max_level", args.levels))
+                                 ("win_size_px", args.window), ("max_level", args.levels),
+                                 ("refill_below", args.refill_below),
+                                 ("fb_max_level", args.fb_levels))
                if v is not None}
     from vgraph.datasets.video import import_video
     from vgraph.tracker import track_log
@@ -127,12 +153,12 @@ def main():
                 float(load_scenario("paper").fps)
         else:
             png, camera, fps = render_flight(root, args.seconds)
-        mp4 = root / "flight.mp4"
-        n = write_video(png, camera, fps, mp4)
+        mp4 = root / f"flight{CODECS[args.codec]}"
+        n = write_video(png, camera, fps, mp4, args.codec)
         write_calibration(camera, root / "calib.yaml")
         print(f"rendered {n} frames of {camera.width} x {camera.height} and encoded "
-              f"{mp4.stat().st_size / 1e6:.1f} MB of mp4v in {time.perf_counter() - t0:.0f} s",
-              flush=True)
+              f"{mp4.stat().st_size / 1e6:.1f} MB of {args.codec} in "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
 
         log = root / "mp4log"
         stages = {"import": [], "track": []}
@@ -140,11 +166,13 @@ def main():
             for stage in stages:
                 w, c = time.perf_counter(), time.process_time()
                 if stage == "import":
-                    import_video(mp4, root / "calib.yaml", log, force=True)
+                    import_video(mp4, root / "calib.yaml", log, force=True,
+                                 frame_format=args.frame_format)
                 else:
                     track_log(log, **options)
                 stages[stage].append((time.perf_counter() - w, time.process_time() - c))
-        print(f"tracker settings {options or 'default'}; one core, median of {args.repeats}:")
+        print(f"tracker settings {options or 'default'}, {args.frame_format} frames; one core, "
+              f"median of {args.repeats}:")
         total_w = total_c = 0.0
         for stage, runs in stages.items():
             wall, cpu = np.median([r[0] for r in runs]), np.median([r[1] for r in runs])
@@ -152,16 +180,25 @@ def main():
             print(f"  {stage:7s} {n / wall:6.1f} frames/s wall  {n / cpu:6.1f} frames/s CPU")
         print(f"  both    {n / total_w:6.1f} frames/s wall  {n / total_c:6.1f} frames/s CPU",
               flush=True)
+        verdict = "PASS" if n / total_c >= TARGET_FRAMES_PER_S else "FAIL"
+        print(f"target import + track >= {TARGET_FRAMES_PER_S:.0f} frames/s CPU: {verdict} "
+              f"({n / total_c:.1f})", flush=True)
 
-        quarter = root / "quarter.mp4"
-        nq = write_video(png, camera, fps, quarter, n // 4)
-        for video, frames in ((quarter, nq), (mp4, n)):
+        peaks = []
+        for frames in MEMORY_FRAMES:
+            video = root / f"memory_{frames}{CODECS[args.codec]}"
+            write_video(png, camera, fps, video, args.codec, frames)
             out = subprocess.run([sys.executable, "-c", _MEMORY, str(video),
                                   str(root / "calib.yaml"), str(root / "memlog"),
-                                  json.dumps(options)],
+                                  json.dumps(options), args.frame_format],
                                  capture_output=True, text=True, check=True)
-            peak = json.loads(out.stdout.strip().splitlines()[-1])["peak_rss_mb"]
-            print(f"  peak RSS importing + tracking {frames:4d} frames: {peak:.0f} MB")
+            peaks.append(json.loads(out.stdout.strip().splitlines()[-1])["peak_rss_mb"])
+            print(f"  peak RSS importing + tracking {frames:4d} frames: {peaks[-1]:.1f} MB",
+                  flush=True)
+        verdict = "PASS" if peaks[-1] <= MEMORY_GROWTH * peaks[0] else "FAIL"
+        print(f"target memory flat in the video's length (peak at {MEMORY_FRAMES[-1]} frames "
+              f"<= {MEMORY_GROWTH:.2f} x at {MEMORY_FRAMES[0]}): {verdict} "
+              f"({peaks[-1] / peaks[0]:.3f} x)", flush=True)
 
         shutil.copyfile(png / "truth.csv", log / "truth.csv")
         mp4_rms = rates_rms(log)
@@ -172,10 +209,15 @@ def main():
         track_log(ref, **options)
         png_rms = rates_rms(ref)
         print("rates RMS, deg/s (smoother)   p       q       r       pqr")
-        for name, r in (("MP4 import + track", mp4_rms), ("PNG frames + track", png_rms)):
+        for name, r in ((f"{args.codec} import + track", mp4_rms),
+                        ("PNG frames + track", png_rms)):
             print(f"  {name:26s} {r['p']:.4f}  {r['q']:.4f}  {r['r']:.4f}  {r['pqr']:.4f}")
-        print("  ratio MP4 / PNG            " + "  ".join(
+        print("  ratio video / PNG          " + "  ".join(
             f"{mp4_rms[q] / png_rms[q]:.3f}" for q in (*RATES, "pqr")))
+        ratio = mp4_rms["pqr"] / png_rms["pqr"]
+        verdict = "PASS" if ratio <= TARGET_RMS_RATIO else "FAIL"
+        print(f"target video rates RMS <= {TARGET_RMS_RATIO} x the PNG frames': {verdict} "
+              f"({ratio:.2f} x)")
     finally:
         if not args.dir:
             shutil.rmtree(root, ignore_errors=True)

@@ -5,8 +5,12 @@ The log written holds ``camera.yaml`` (from the calibration file:
 ``vgraph track`` on it for ``tracks.csv``. There is no ``truth.csv``.
 
 Frames. A video (anything OpenCV's FFmpeg backend reads) is decoded one frame at a time and
-each frame stored as an 8-bit grey PNG (lossless; grey is what the tracker reads), so a video
-never sits whole in memory. A folder's images (``.png .jpg .jpeg .bmp .tif .tiff .pgm .ppm``,
+each frame stored as an 8-bit grey image (lossless; grey is what the tracker reads), so a video
+never sits whole in memory and the log is self-contained. The format is ``frame_format``:
+``pgm`` (the default: binary Netpbm, uncompressed, written and read in well under a
+millisecond, 307 KB for a 640 x 480 frame) or ``png`` (compressed, about 0.3 times the size
+on the rendered paper flight, but about 7 ms more per frame to write and read back; see
+docs/tuning.md). A folder's images (``.png .jpg .jpeg .bmp .tif .tiff .pgm .ppm``,
 in natural order of their names: ``img2`` before ``img10``) are copied unchanged, after each is
 read once to check it decodes and has the calibration's size.
 
@@ -45,6 +49,11 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".pp
 #: PNG compression of decoded video frames (and a bag's, :mod:`vgraph.datasets.rosbag`): 1 is
 #: the fastest level, lossless like all levels.
 PNG_COMPRESSION = 1
+#: Formats a decoded video frame may be stored in, and their file suffixes.
+FRAME_FORMATS = {"pgm": ".pgm", "png": ".png"}
+#: The default: uncompressed, so writing and reading a frame costs almost nothing next to
+#: tracking it (import + track speed, docs/tuning.md).
+DEFAULT_FRAME_FORMAT = "pgm"
 
 
 @dataclass
@@ -225,7 +234,7 @@ def camera_with_mount(cal, mount):
 
 
 def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, camera="cam0",
-                 force=False, progress=False):
+                 force=False, progress=False, frame_format=DEFAULT_FRAME_FORMAT):
     """Turn a video or an image folder and a calibration file into a log (without tracks).
 
     Parameters
@@ -250,6 +259,8 @@ def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, ca
         Replace an old log in ``out_dir`` (once the import has succeeded).
     progress : bool
         Progress bar on stderr.
+    frame_format : {"pgm", "png"}
+        How a video's decoded frames are stored (an image folder's are copied unchanged).
 
     Returns
     -------
@@ -270,6 +281,9 @@ def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, ca
         raise ValueError("give the frame times once: fps or a timestamps file, not both")
     if fps is not None and not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a finite number > 0, got {fps!r}")
+    if frame_format not in FRAME_FORMATS:
+        raise ValueError(f"frame_format must be one of {', '.join(FRAME_FORMATS)}, got "
+                         f"{frame_format!r}")
     check_log_directory(out_dir, force=force)            # before any work
     path = Path(path)
     if not path.exists():
@@ -332,7 +346,7 @@ def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, ca
                 rel = frame_file(k, src.suffix.lower())
                 shutil.copyfile(src, log / rel)
             else:
-                rel = frame_file(k)
+                rel = frame_file(k, FRAME_FORMATS[frame_format])
                 grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
                 if not cv2.imwrite(str(log / rel), grey,
                                    [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION]):

@@ -212,6 +212,9 @@ def build_parser():
     times.add_argument("--timestamps", metavar="FILE",
                        help="frame times: one per line in seconds, or EuRoC rows "
                             "timestamp_ns,filename")
+    p.add_argument("--frame-format", choices=("pgm", "png"), default="pgm",
+                   help="how a video's decoded frames are stored in frames/: pgm (default; "
+                        "uncompressed, fastest) or png (about 0.3 times the disk, slower)")
     _add_import_options(p, "camera mount: nose, down, right, left or tail, or R_body_camera as 9 "
                            "numbers row by row, r11,r12,...,r33 (default: the calibration's, "
                            "Kalibr T_cam_imu or camera.yaml, else nose)")
@@ -486,7 +489,8 @@ def _cmd_import_video(args):
 
     result = import_video(args.path, args.calib, args.out, fps=args.fps,
                           timestamps=args.timestamps, mount=args.mount, camera=args.camera,
-                          force=args.force, progress=not args.quiet)
+                          force=args.force, progress=not args.quiet,
+                          frame_format=args.frame_format)
     times = {"fps": f"{result.fps:g} frames/s", "container": f"{result.fps:g} frames/s (the "
              "video's)", "timestamps": args.timestamps}[result.time_source]
     print(f"wrote {args.out}: {len(result.frames['frame'])} frames, times from {times}, "

@@ -54,12 +54,14 @@ def _grey(image, source):
 
 
 def _patches(img, pts, radius):
-    """Bilinear patches of side ``2 radius + 1`` centred on ``pts`` (N, 2): shape (N, S * S)."""
+    """Bilinear patches of side ``2 radius + 1`` centred on ``pts`` (N, 2): shape (N, S * S).
+
+    ``img`` is best float32 already (converted otherwise, at the cost of a full-image copy)."""
     offs = np.arange(-radius, radius + 1, dtype=np.float32)
     n, S = len(pts), len(offs)
     mapx = np.broadcast_to(pts[:, 0, None, None] + offs[None, None, :], (n, S, S))
     mapy = np.broadcast_to(pts[:, 1, None, None] + offs[None, :, None], (n, S, S))
-    out = cv2.remap(img.astype(np.float32), np.ascontiguousarray(mapx.reshape(n * S, S)),
+    out = cv2.remap(np.asarray(img, np.float32), np.ascontiguousarray(mapx.reshape(n * S, S)),
                     np.ascontiguousarray(mapy.reshape(n * S, S)), cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_REPLICATE)
     return out.reshape(n, S * S)
@@ -107,11 +109,21 @@ class FeatureTracker:
     min_ncc : float
         Least normalised cross-correlation between a track's 15 x 15 patches in consecutive
         frames.
+    refill_below : float
+        New corners are looked for only once the live tracks fall below this fraction of the
+        count after the last top-up (or of ``max_features``, if less); 1 tops up every frame.
+        The corner detector costs a whole image's work however few corners are wanted, about
+        as much as tracking, and a scene with little texture (sky) may never fill
+        ``max_features``; see docs/tuning.md.
+    fb_max_level : int or None
+        Pyramid levels above the full image for the backward (checking) pass; None: as
+        ``max_level``. The backward pass starts at the track's previous position, so a
+        consistent track needs no coarse levels to be found again.
     """
 
     def __init__(self, max_features=300, quality_level=0.01, min_distance_px=10.0, grid=(8, 6),
                  win_size_px=21, max_level=3, fb_threshold_px=0.5, border_px=4.0, subpix=True,
-                 predict=True, min_ncc=0.9):
+                 predict=True, min_ncc=0.9, refill_below=1.0, fb_max_level=None):
         if int(max_features) < 1:
             raise ValueError(f"max_features must be a positive integer, got {max_features!r}")
         if not 0 < quality_level < 1:
@@ -124,6 +136,10 @@ class FeatureTracker:
             raise ValueError(f"min_distance_px must be positive, got {min_distance_px!r}")
         if len(grid) != 2 or min(grid) < 1:
             raise ValueError(f"grid must be two positive integers, got {grid!r}")
+        if not 0 < refill_below <= 1:
+            raise ValueError(f"refill_below must be in (0, 1], got {refill_below!r}")
+        if fb_max_level is not None and int(fb_max_level) < 0:
+            raise ValueError(f"fb_max_level must be >= 0 or None, got {fb_max_level!r}")
         self.max_features = int(max_features)
         self.quality_level = float(quality_level)
         self.min_distance_px = float(min_distance_px)
@@ -135,12 +151,16 @@ class FeatureTracker:
         self.subpix = bool(subpix)
         self.predict = bool(predict)
         self.min_ncc = float(min_ncc)
+        self.refill_below = float(refill_below)
+        self.fb_max_level = self.max_level if fb_max_level is None else int(fb_max_level)
         self._criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
         self._prev = None
+        self._prev_f32 = None                           # the previous frame as float32 (NCC)
         self._pts = np.zeros((0, 2), np.float32)       # live positions in the previous frame
         self._vel = np.zeros((0, 2), np.float32)       # last displacement per frame, px
         self._ids = np.zeros(0, np.int64)
         self._next_id = 0
+        self._n_topped_up = self.max_features           # live tracks after the last top-up
 
     def params(self):
         """The settings, as a dict (for provenance records)."""
@@ -148,7 +168,8 @@ class FeatureTracker:
                 "min_distance_px": self.min_distance_px, "grid": list(self.grid),
                 "win_size_px": self.win_size[0], "max_level": self.max_level,
                 "fb_threshold_px": self.fb_threshold_px, "border_px": self.border_px,
-                "subpix": self.subpix, "predict": self.predict, "min_ncc": self.min_ncc}
+                "subpix": self.subpix, "predict": self.predict, "min_ncc": self.min_ncc,
+                "refill_below": self.refill_below, "fb_max_level": self.fb_max_level}
 
     def step(self, image):
         """Track into a new frame and top up the features.
@@ -166,10 +187,12 @@ class FeatureTracker:
         img = _grey(image, "image")
         if self._prev is not None and img.shape != self._prev.shape:
             raise ValueError(f"frame size changed from {self._prev.shape} to {img.shape}")
+        img_f32 = None
         if self._prev is not None and len(self._pts):
-            self._follow(self._prev, img)
+            img_f32 = self._follow(self._prev, img)
         self._detect(img)
         self._prev = img
+        self._prev_f32 = img_f32
         return self._ids.copy(), self._pts.astype(float)
 
     def _inside(self, pts, shape):
@@ -179,6 +202,7 @@ class FeatureTracker:
                 & (pts[:, 1] >= b) & (pts[:, 1] <= h - 1 - b))
 
     def _follow(self, prev, img):
+        """Move the live tracks into ``img``; returns ``img`` as float32 if it was made."""
         p0 = self._pts.reshape(-1, 1, 2)
         lk = dict(winSize=self.win_size, maxLevel=self.max_level, criteria=self._criteria)
         if self.predict:
@@ -187,26 +211,34 @@ class FeatureTracker:
                                                   flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
         else:
             p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, img, p0, None, **lk)
+        lk["maxLevel"] = self.fb_max_level
         p0r, st2, _ = cv2.calcOpticalFlowPyrLK(img, prev, p1, p0.copy(),
                                                flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
         p1 = p1.reshape(-1, 2)
         fb = np.linalg.norm(p0r.reshape(-1, 2) - self._pts, axis=1)
         keep = ((st1.ravel() == 1) & (st2.ravel() == 1) & (fb < self.fb_threshold_px)
                 & np.all(np.isfinite(p1), axis=1) & self._inside(p1, img.shape))
+        img_f32 = None
         if np.any(keep):
-            ncc = _patch_ncc(prev, img, self._pts[keep], p1[keep])
+            # The float images are shared with the next pair (this frame is its previous).
+            prev_f32 = self._prev_f32 if self._prev_f32 is not None else prev.astype(np.float32)
+            img_f32 = img.astype(np.float32)
+            ncc = _patch_ncc(prev_f32, img_f32, self._pts[keep], p1[keep])
             keep[np.flatnonzero(keep)[ncc < self.min_ncc]] = False
         self._vel = (p1 - self._pts)[keep].astype(np.float32)
         self._pts = p1[keep].astype(np.float32)
         self._ids = self._ids[keep]
+        return img_f32
 
     def _detect(self, img):
         h, w = img.shape
         nx, ny = self.grid
         quota = int(np.ceil(self.max_features / (nx * ny)))
         need = self.max_features - len(self._pts)
-        if need <= 0:
+        if need <= 0 or (len(self._pts) and len(self._pts) >= self.refill_below
+                         * min(self._n_topped_up, self.max_features)):
             return
+        self._n_topped_up = len(self._pts)      # also when no corner is found below
         mask = np.full(img.shape, 255, np.uint8)
         b = int(np.ceil(self.border_px))
         mask[:b, :] = 0
@@ -214,8 +246,8 @@ class FeatureTracker:
         mask[:, :b] = 0
         mask[:, w - b:] = 0
         r = max(int(round(self.min_distance_px)), 1)
-        for x, y in self._pts:
-            cv2.circle(mask, (int(round(x)), int(round(y))), r, 0, -1)
+        for x, y in np.rint(self._pts).astype(int).tolist():
+            cv2.circle(mask, (x, y), r, 0, -1)
         corners = cv2.goodFeaturesToTrack(img, maxCorners=4 * self.max_features,
                                           qualityLevel=self.quality_level,
                                           minDistance=self.min_distance_px, mask=mask,
@@ -254,6 +286,7 @@ class FeatureTracker:
         self._vel = np.vstack([self._vel, np.zeros((n, 2), np.float32)])
         self._ids = np.concatenate([self._ids, self._next_id + np.arange(n)])
         self._next_id += n
+        self._n_topped_up = len(self._pts)
 
 
 def track_frames(frames, times, max_features=300, progress=False, min_length=2, **options):
