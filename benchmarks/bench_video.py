@@ -40,10 +40,11 @@ import numpy as np  # noqa: E402
 cv2.setNumThreads(1)
 
 RATES = ("p", "q", "r")
-#: Encoders this opencv-python-headless's FFmpeg writes, and their containers (no H.264, HEVC
+#: Encoders this opencv-python-headless's FFmpeg writes, and their containers (FFV1 is
+#: lossless; MJPG in .mp4 loses 1.35 grey levels, mp4v 2.4, VP90 2.1; no H.264, HEVC
 #: or AV1 encoder is built in; VideoWriter's quality property and OPENCV_FFMPEG_WRITER_OPTIONS
 #: change nothing for these).
-CODECS = {"mp4v": ".mp4", "MJPG": ".avi", "VP90": ".webm", "FFV1": ".mkv"}
+CODECS = {"mp4v": ".mp4", "MJPG": ".mp4", "FFV1": ".mp4", "VP90": ".webm"}
 #: Issue 10's targets.
 TARGET_FRAMES_PER_S = 60.0
 TARGET_RMS_RATIO = 1.3
@@ -87,6 +88,22 @@ def write_video(png, camera, fps, path, codec="mp4v", n=None):
         w.write(cv2.cvtColor(cv2.imread(str(png / f), cv2.IMREAD_GRAYSCALE), cv2.COLOR_GRAY2BGR))
     w.release()
     return len(files)
+
+
+def codec_loss(png, video):
+    """Mean absolute grey-level difference between the decoded video and the rendered frames."""
+    from vgraph.datasets.flightlog import read_frames
+
+    cap = cv2.VideoCapture(str(video), cv2.CAP_FFMPEG)
+    diffs = []
+    for f in read_frames(png / "frames.csv")["file"]:
+        ok, img = cap.read()
+        if not ok:
+            break
+        grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(float)
+        diffs.append(np.mean(np.abs(grey - cv2.imread(str(png / f), cv2.IMREAD_GRAYSCALE))))
+    cap.release()
+    return float(np.mean(diffs))
 
 
 def write_calibration(camera, path):
@@ -158,7 +175,8 @@ def main():
         write_calibration(camera, root / "calib.yaml")
         print(f"rendered {n} frames of {camera.width} x {camera.height} and encoded "
               f"{mp4.stat().st_size / 1e6:.1f} MB of {args.codec} in "
-              f"{time.perf_counter() - t0:.0f} s", flush=True)
+              f"{time.perf_counter() - t0:.0f} s; decoded frames differ from the rendered ones by "
+              f"{codec_loss(png, mp4):.2f} grey levels on average", flush=True)
 
         log = root / "mp4log"
         stages = {"import": [], "track": []}

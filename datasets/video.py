@@ -348,8 +348,9 @@ def import_video(path, calib, out_dir, fps=None, timestamps=None, mount=None, ca
             else:
                 rel = frame_file(k, FRAME_FORMATS[frame_format])
                 grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
-                if not cv2.imwrite(str(log / rel), grey,
-                                   [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION]):
+                params = [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION] \
+                    if frame_format == "png" else []
+                if not cv2.imwrite(str(log / rel), grey, params):
                     raise OSError(f"{Path(out_dir) / rel}: could not write image")
             files.append(rel)
         if not files:

@@ -83,10 +83,12 @@ def test_fast_roll_at_full_resolution_is_followed():
     assert np.median(err) < 0.2 and np.max(err) < 0.5
 
 
-def test_forward_backward_check_drops_an_occluded_feature():
+@pytest.mark.parametrize("fb_max_level", [None, 1, 0])
+def test_forward_backward_check_drops_an_occluded_feature(fb_max_level):
+    """Also with a backward pass on fewer pyramid levels than the forward one."""
     rng = np.random.default_rng(3)
     img = _texture(rng)
-    tracker = FeatureTracker(max_features=150)
+    tracker = FeatureTracker(max_features=150, fb_max_level=fb_max_level)
     ids0, xy0 = tracker.step(img)
     A = np.array([[1.0, 0.0, 3.0], [0.0, 1.0, 2.0]])
     nxt = _warp(img, A)
@@ -138,6 +140,33 @@ def test_ids_never_reused_and_new_corners_fill_the_entering_side():
     np.testing.assert_allclose(p1 - p0, [[-20.0, 0.0]] * len(p0), atol=0.3)
 
 
+def test_refill_waits_until_the_tracks_fall_below_the_fraction():
+    """refill_below=0.8: corners are added only in frames where the surviving tracks number
+    fewer than 0.8 times the count after the last top-up, and then up to max_features."""
+    img = _texture(np.random.default_rng(4), W + 600, H)
+    tracker = FeatureTracker(max_features=120, refill_below=0.8)
+    topped_up, n_after, skipped = 0, None, 0
+    prev_ids = None
+    for k in range(25):                     # the scene moves left 20 px a frame
+        ids, _ = tracker.step(img[:, 20 * k:20 * k + W])
+        if prev_ids is None:
+            n_after = len(ids)
+            assert n_after >= 0.9 * 120
+        else:
+            survivors = len(np.intersect1d(ids, prev_ids))
+            born = len(ids) - survivors
+            if born:
+                assert survivors < 0.8 * n_after
+                topped_up += 1
+                n_after = len(ids)
+                assert n_after >= 0.9 * 120
+            else:
+                assert survivors >= 0.8 * n_after
+                skipped += 1
+        prev_ids = ids
+    assert topped_up >= 3 and skipped >= 6
+
+
 def test_bad_input_is_rejected():
     img = _texture(np.random.default_rng(5))
     with pytest.raises(ValueError, match="times"):
@@ -146,6 +175,10 @@ def test_bad_input_is_rejected():
         track_frames([img, img], [0.0, 0.0])
     with pytest.raises(ValueError, match="max_features"):
         track_frames([img], [0.0], max_features=0)
+    with pytest.raises(ValueError, match="refill_below"):
+        track_frames([img], [0.0], refill_below=0.0)
+    with pytest.raises(ValueError, match="fb_max_level"):
+        track_frames([img], [0.0], fb_max_level=-1)
     with pytest.raises(ValueError, match="size changed"):
         track_frames([img, img[:100]], [0.0, 1.0])
     with pytest.raises(ValueError, match="cannot read"):

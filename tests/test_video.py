@@ -100,6 +100,33 @@ def test_mp4_and_png_pipelines_recover_the_rates(rendered, tmp_path):
     assert rms_mp4 < 1.3 * rms_png
 
 
+def test_frames_are_pgm_by_default_and_png_on_request(rendered, tmp_path):
+    """Both formats are lossless: the stored frames are the decoded video's, pixel for pixel."""
+    logs = {}
+    for fmt in ("pgm", "png"):
+        logs[fmt] = tmp_path / fmt
+        extra = [] if fmt == "pgm" else ["--frame-format", "png"]
+        assert main(["import-video", str(rendered["mp4"]), "--calib",
+                     str(rendered["root"] / "calib.yaml"), "--out", str(logs[fmt]), "--quiet",
+                     *extra]) == 0
+    files = {fmt: read_frames(log / "frames.csv")["file"] for fmt, log in logs.items()}
+    n = len(rendered["frames"]["frame"])
+    assert list(files["pgm"]) == [f"frames/{k:06d}.pgm" for k in range(n)]
+    assert list(files["png"]) == [f"frames/{k:06d}.png" for k in range(n)]
+    cap = cv2.VideoCapture(str(rendered["mp4"]), cv2.CAP_FFMPEG)
+    for k in range(n):
+        ok, img = cap.read()
+        assert ok
+        grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        for fmt, log in logs.items():
+            stored = cv2.imread(str(log / files[fmt][k]), cv2.IMREAD_UNCHANGED)
+            np.testing.assert_array_equal(stored, grey)
+    cap.release()
+    with pytest.raises(ValueError, match="frame_format must be one of pgm, png"):
+        import_video(rendered["mp4"], rendered["root"] / "calib.yaml", tmp_path / "x",
+                     frame_format="jpg")
+
+
 def test_image_folder_with_kalibr_calibration_and_timestamps(rendered, tmp_path):
     t = rendered["frames"]["t_s"] + 1000.0
     stamps = tmp_path / "times.txt"
