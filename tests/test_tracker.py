@@ -281,12 +281,14 @@ def test_track_cli_options_reach_the_tracker(tmp_path, capsys):
     _log(tmp_path, np.random.default_rng(10))
     assert main(["track", str(tmp_path), "--max-features", "60", "--window", "15",
                  "--levels", "2", "--fb-threshold", "0.3", "--min-ncc", "0.8",
-                 "--min-distance", "8", "--quiet"]) == 0
+                 "--min-distance", "8", "--refill-below", "0.7", "--fb-levels", "2",
+                 "--quiet"]) == 0
     record = dict(line.split(" ", 1) for line in
                   (tmp_path / "tracks_tracker.txt").read_text().splitlines()[1:])
     assert (record["max_features"], record["win_size_px"], record["max_level"],
-            record["fb_threshold_px"], record["min_ncc"], record["min_distance_px"]) == \
-        ("60", "15", "2", "0.3", "0.8", "8.0")
+            record["fb_threshold_px"], record["min_ncc"], record["min_distance_px"],
+            record["refill_below"], record["fb_max_level"]) == \
+        ("60", "15", "2", "0.3", "0.8", "8.0", "0.7", "2")
     capsys.readouterr()
     assert main(["track", str(tmp_path), "--min-ncc", "2", "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

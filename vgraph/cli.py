@@ -162,7 +162,7 @@ def build_parser():
     p.add_argument("--max-features", type=_positive_int, default=None, metavar="N",
                    help="live tracks aimed for per frame (default 300)")
     p.add_argument("--window", type=_positive_int, default=None, metavar="PX",
-                   help="Lucas-Kanade window side, px (default 21)")
+                   help="Lucas-Kanade window side, px (default 11)")
     p.add_argument("--levels", type=_non_negative_int, default=None, metavar="N",
                    help="pyramid levels above the full image (default 3)")
     p.add_argument("--fb-threshold", type=_positive_float, default=None, metavar="PX",
@@ -171,6 +171,11 @@ def build_parser():
                    help="least patch correlation between frames, -1 to 1 (default 0.9)")
     p.add_argument("--min-distance", type=_positive_float, default=None, metavar="PX",
                    help="least spacing of new corners, px (default 10)")
+    p.add_argument("--refill-below", type=_finite_float, default=None, metavar="F",
+                   help="look for new corners once the tracks fall below this fraction of the "
+                        "count after the last top-up, 0 to 1 (default 0.9; 1: every frame)")
+    p.add_argument("--fb-levels", type=_non_negative_int, default=None, metavar="N",
+                   help="pyramid levels of the backward (checking) pass (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("import-euroc", help="turn a EuRoC/ASL or TUM-VI recording into a log")
@@ -457,7 +462,8 @@ def _cmd_track(args):
 
     options = {"max_features": args.max_features, "win_size_px": args.window,
                "max_level": args.levels, "fb_threshold_px": args.fb_threshold,
-               "min_ncc": args.min_ncc, "min_distance_px": args.min_distance}
+               "min_ncc": args.min_ncc, "min_distance_px": args.min_distance,
+               "refill_below": args.refill_below, "fb_max_level": args.fb_levels}
     tracks = track_log(args.log, progress=not args.quiet,
                        **{k: v for k, v in options.items() if v is not None})
     n_frames = len(np.unique(tracks["frame"]))
