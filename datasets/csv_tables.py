@@ -719,7 +719,7 @@ def check_output_file(path):
 
 #: Rows formatted at a time by :func:`write_csv`: the text of a long table (tens of bytes a
 #: row, and several times that as Python strings) is never whole in memory.
-WRITE_BLOCK_ROWS = 1 << 15
+WRITE_BLOCK_ROWS = 1 << 12
 
 
 def write_csv(path, names, table):

@@ -358,7 +358,9 @@ def track_frames(frames, times, max_features=300, progress=False, min_length=2, 
 
 
 def _digest(path):
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """SHA-256 of a file, read in pieces (a long log's tracks.csv is never whole in memory)."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def _written_by_tracker(log_dir, tracks_path):
