@@ -16,9 +16,10 @@ opencv-python-headless has) with an OpenCV calibration file, then:
    ratio (p, q, r together) is at most 1.3.
 
 Usage: ``python benchmarks/bench_video.py [--seconds 20] [--repeats 3] [--dir DIR]
-[--codec mp4v|MJPG|VP90|FFV1] [--frame-format pgm|png] [--max-features N --window PX --levels N
---refill-below F --fb-levels N]`` (the tracker's settings; default its defaults). A ``--dir``
-that already holds the rendered flight (``png/``) is reused.
+[--scenario paper --seed N] [--codec mp4v|MJPG|VP90|FFV1] [--frame-format pgm|png]
+[--max-features N --window PX --levels N --refill-below F --fb-levels N]`` (the tracker's
+settings; default its defaults). A ``--dir`` that already holds the rendered flight (``png/``)
+is reused (whatever ``--scenario`` and ``--seconds`` say).
 """
 import os
 
@@ -52,17 +53,28 @@ MEMORY_FRAMES = (60, 360)
 MEMORY_GROWTH = 1.10
 
 
-def render_flight(root, seconds):
-    """Simulate and render the paper flight's first ``seconds``; returns the PNG log."""
+def load_flight(name, seed):
+    """A shipped scenario, with its city's seed replaced if ``seed`` is given."""
+    import dataclasses
+
+    from vgraph.datasets.scenario import load_scenario
+
+    sc = load_scenario(name)
+    if seed is not None:
+        sc = dataclasses.replace(sc, environment=dataclasses.replace(sc.environment, seed=seed))
+    return sc
+
+
+def render_flight(root, seconds, name="paper", seed=None):
+    """Simulate and render a scenario's first ``seconds``; returns the PNG log."""
     from vgraph.datasets.flightlog import write_log
     from vgraph.datasets.render import render_frames
-    from vgraph.datasets.scenario import load_scenario
     from vgraph.datasets.simulate import log_from_scene, simulate_scene
 
     sys.path.insert(0, str(Path(__file__).parent))
     from tracked_flight import first_seconds
 
-    sc = load_scenario("paper")
+    sc = load_flight(name, seed)
     truth, city, obs = simulate_scene(sc)
     truth, obs = first_seconds(truth, obs, seconds)
     log = log_from_scene(sc, truth, obs)
@@ -148,6 +160,8 @@ def main():
     ap.add_argument("--refill-below", type=float)
     ap.add_argument("--fb-levels", type=int)
     ap.add_argument("--codec", choices=sorted(CODECS), default="mp4v")
+    ap.add_argument("--scenario", default="paper", help="shipped scenario (default paper)")
+    ap.add_argument("--seed", type=int, help="the scenario's city seed (default its own)")
     ap.add_argument("--frame-format", choices=("pgm", "png"), default="pgm")
     args = ap.parse_args()
     options = {k: v for k, v in (("max_features", args.max_features),
@@ -164,12 +178,11 @@ def main():
         t0 = time.perf_counter()
         if (root / "png" / "frames.csv").exists():
             from vgraph.datasets.flightlog import read_camera
-            from vgraph.datasets.scenario import load_scenario
 
             png, camera, fps = root / "png", read_camera(root / "png" / "camera.yaml"), \
-                float(load_scenario("paper").fps)
+                float(load_flight(args.scenario, args.seed).fps)
         else:
-            png, camera, fps = render_flight(root, args.seconds)
+            png, camera, fps = render_flight(root, args.seconds, args.scenario, args.seed)
         mp4 = root / f"flight{CODECS[args.codec]}"
         n = write_video(png, camera, fps, mp4, args.codec)
         write_calibration(camera, root / "calib.yaml")
@@ -223,7 +236,7 @@ def main():
         ref = root / "pngtracked"
         shutil.rmtree(ref, ignore_errors=True)
         shutil.copytree(png, ref)
-        (ref / "tracks.csv").unlink()
+        (ref / "tracks.csv").unlink(missing_ok=True)
         track_log(ref, **options)
         png_rms = rates_rms(ref)
         print("rates RMS, deg/s (smoother)   p       q       r       pqr")
