@@ -162,7 +162,7 @@ def build_parser():
     p.add_argument("--max-features", type=_positive_int, default=None, metavar="N",
                    help="live tracks aimed for per frame (default 300)")
     p.add_argument("--window", type=_positive_int, default=None, metavar="PX",
-                   help="Lucas-Kanade window side, px (default 11)")
+                   help="Lucas-Kanade window side, px (default 21)")
     p.add_argument("--levels", type=_non_negative_int, default=None, metavar="N",
                    help="pyramid levels above the full image (default 3)")
     p.add_argument("--fb-threshold", type=_positive_float, default=None, metavar="PX",

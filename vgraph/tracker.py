@@ -125,7 +125,7 @@ class FeatureTracker:
     """
 
     def __init__(self, max_features=300, quality_level=0.01, min_distance_px=10.0, grid=(8, 6),
-                 win_size_px=11, max_level=3, fb_threshold_px=0.5, border_px=4.0, subpix=True,
+                 win_size_px=21, max_level=3, fb_threshold_px=0.5, border_px=4.0, subpix=True,
                  predict=True, min_ncc=0.9, refill_below=0.9, fb_max_level=1):
         if int(max_features) < 1:
             raise ValueError(f"max_features must be a positive integer, got {max_features!r}")
