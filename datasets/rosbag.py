@@ -38,7 +38,7 @@ from vgraph.datasets.calibration import Calibration, from_opencv_mapping, read_c
 from vgraph.datasets.flightlog import (CAMERA_FILE, FRAMES_DIR, FRAMES_FILE, TRUTH_FILE,
                                        LogFormatError, check_log_directory, frame_file,
                                        staged_log, write_camera, write_frames, write_truth)
-# the frames are written as import-video writes a video's: grey PNGs at its compression level
+# the frames are grey PNGs at the compression level of import-video's --frame-format png
 from vgraph.datasets.video import PNG_COMPRESSION, camera_with_mount
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"

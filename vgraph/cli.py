@@ -173,9 +173,9 @@ def build_parser():
                    help="least spacing of new corners, px (default 10)")
     p.add_argument("--refill-below", type=_finite_float, default=None, metavar="F",
                    help="look for new corners once the tracks fall below this fraction of the "
-                        "count after the last top-up, 0 to 1 (default 0.9; 1: every frame)")
+                        "count after the last top-up, 0 to 1 (default 1: every frame)")
     p.add_argument("--fb-levels", type=_non_negative_int, default=None, metavar="N",
-                   help="pyramid levels of the backward (checking) pass (default 1)")
+                   help="pyramid levels of the backward (checking) pass (default: --levels)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("import-euroc", help="turn a EuRoC/ASL or TUM-VI recording into a log")

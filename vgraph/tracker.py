@@ -2,24 +2,29 @@
 
 Per frame pair, every live track is followed forward with ``cv2.calcOpticalFlowPyrLK`` (seeded
 with its previous image velocity, so steady fast motion such as a 100 deg/s roll starts near the
-answer) and then backward from where it landed, on fewer pyramid levels (``fb_max_level``: it
-starts at the track's old position, which a consistent track returns to); a track survives only
+answer) and then backward from where it landed (on ``fb_max_level`` pyramid levels, by default
+all); a track survives only
 if the backward result returns within ``fb_threshold_px`` of its start (forward-backward
 consistency), LK converged both ways, its 15 x 15 patch still looks the same (normalised
 cross-correlation at least ``min_ncc``: the forward-backward check alone passes a feature whose
 patch was replaced by unrelated texture, since the coarse pyramid levels pull both directions to
-consistent wrong answers), and it stays ``border_px`` inside the image. Once the live tracks
-have fallen below ``refill_below`` of their count after the last top-up, new corners
+consistent wrong answers), and it stays ``border_px`` inside the image. Then (every frame, or
+with ``refill_below`` < 1 only once the live tracks have fallen below that fraction of their
+count after the last top-up) new corners
 (``cv2.goodFeaturesToTrack``, refined by ``cv2.cornerSubPix``) fill the cells of a ``grid`` over
 the image that hold fewer than their share of ``max_features``, at least ``min_distance_px``
 from every live track; shares left unused by featureless cells (sky) go to the strongest
 remaining corners anywhere. Track ids count up and are never reused.
 
-The defaults are chosen on rendered flights at 640 x 480 and 30 fps (docs/tuning.md, "Video
-import, tracking speed and time alignment"): a 100 deg/s roll about the optical axis moves an
-image corner about 23 px per frame, which 4 pyramid levels (``max_level=3``) with an 11 px
-window follow even without the velocity prediction; the 11 px window gave lower rates errors
-than 15 or 21 px on the flights measured, at half the cost.
+The defaults are chosen for the paper's flight (640 x 480 at 30 fps): a 100 deg/s roll about the
+optical axis moves an image corner about 23 px per frame, and 4 pyramid levels (``max_level=3``)
+with a 21 px window follow displacements of several tens of pixels even without the velocity
+prediction. ``win_size_px=11, refill_below=0.9, fb_max_level=1`` track 1.5 times faster, with
+lower rates errors on the rendered 640 x 480 flights measured, but the track screening then
+leaves out so many tracks on a small (320 x 240) rolling flight that most of its frames are
+flagged ``contaminated``; the 21 px window with only the top-up or backward-level saving costs
+the paper flight about 4% in rates RMS (docs/tuning.md, "Video import, tracking speed and time
+alignment").
 """
 import hashlib
 import os
@@ -114,7 +119,8 @@ class FeatureTracker:
         frames.
     refill_below : float
         New corners are looked for only once the live tracks fall below this fraction of the
-        count after the last top-up (or of ``max_features``, if less); 1 tops up every frame.
+        count after the last top-up (or of ``max_features``, if less); 1 (the default) tops up
+        every frame.
         The corner detector costs a whole image's work however few corners are wanted, about
         as much as tracking, and a scene with little texture (sky) may never fill
         ``max_features``; see docs/tuning.md.
@@ -126,7 +132,7 @@ class FeatureTracker:
 
     def __init__(self, max_features=300, quality_level=0.01, min_distance_px=10.0, grid=(8, 6),
                  win_size_px=21, max_level=3, fb_threshold_px=0.5, border_px=4.0, subpix=True,
-                 predict=True, min_ncc=0.9, refill_below=0.9, fb_max_level=1):
+                 predict=True, min_ncc=0.9, refill_below=1.0, fb_max_level=None):
         if int(max_features) < 1:
             raise ValueError(f"max_features must be a positive integer, got {max_features!r}")
         if not 0 < quality_level < 1:
