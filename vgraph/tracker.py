@@ -245,8 +245,10 @@ class FeatureTracker:
         nx, ny = self.grid
         quota = int(np.ceil(self.max_features / (nx * ny)))
         need = self.max_features - len(self._pts)
-        if need <= 0 or (len(self._pts) and len(self._pts) >= self.refill_below
-                         * min(self._n_topped_up, self.max_features)):
+        # refill_below 1: every frame that is short of max_features (even if no track was lost:
+        # the scene may show new corners).
+        if need <= 0 or (self.refill_below < 1 and len(self._pts) and len(self._pts)
+                         >= self.refill_below * min(self._n_topped_up, self.max_features)):
             return
         self._n_topped_up = len(self._pts)      # also when no corner is found below
         mask = np.full(img.shape, 255, np.uint8)
