@@ -179,6 +179,11 @@ def build_parser():
                    help="least patch correlation between frames, -1 to 1 (default 0.9)")
     p.add_argument("--min-distance", type=_positive_float, default=None, metavar="PX",
                    help="least spacing of new corners, px (default 10)")
+    p.add_argument("--refill-below", type=_finite_float, default=None, metavar="F",
+                   help="look for new corners once the tracks fall below this fraction of the "
+                        "count after the last top-up, 0 to 1 (default 1: every frame)")
+    p.add_argument("--fb-levels", type=_non_negative_int, default=None, metavar="N",
+                   help="pyramid levels of the backward (checking) pass (default: --levels)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("import-euroc", help="turn a EuRoC/ASL or TUM-VI recording into a log")
@@ -220,6 +225,9 @@ def build_parser():
     times.add_argument("--timestamps", metavar="FILE",
                        help="frame times: one per line in seconds, or EuRoC rows "
                             "timestamp_ns,filename")
+    p.add_argument("--frame-format", choices=("pgm", "png"), default="pgm",
+                   help="how a video's decoded frames are stored in frames/: pgm (default; "
+                        "uncompressed, fastest) or png (about 0.3 times the disk, slower)")
     _add_import_options(p, "camera mount: nose, down, right, left or tail, or R_body_camera as 9 "
                            "numbers row by row, r11,r12,...,r33 (default: the calibration's, "
                            "Kalibr T_cam_imu or camera.yaml, else nose)")
@@ -470,7 +478,8 @@ def _cmd_track(args):
 
     options = {"max_features": args.max_features, "win_size_px": args.window,
                "max_level": args.levels, "fb_threshold_px": args.fb_threshold,
-               "min_ncc": args.min_ncc, "min_distance_px": args.min_distance}
+               "min_ncc": args.min_ncc, "min_distance_px": args.min_distance,
+               "refill_below": args.refill_below, "fb_max_level": args.fb_levels}
     tracks = track_log(args.log, progress=not args.quiet,
                        **{k: v for k, v in options.items() if v is not None})
     n_frames = len(np.unique(tracks["frame"]))
@@ -502,7 +511,8 @@ def _cmd_import_video(args):
 
     result = import_video(args.path, args.calib, args.out, fps=args.fps,
                           timestamps=args.timestamps, mount=args.mount, camera=args.camera,
-                          force=args.force, progress=not args.quiet)
+                          force=args.force, progress=not args.quiet,
+                          frame_format=args.frame_format)
     times = {"fps": f"{result.fps:g} frames/s", "container": f"{result.fps:g} frames/s (the "
              "video's)", "timestamps": args.timestamps}[result.time_source]
     print(f"wrote {args.out}: {len(result.frames['frame'])} frames, times from {times}, "
