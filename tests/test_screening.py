@@ -99,3 +99,56 @@ def test_a_second_screening_takes_tracks_back():
         assert a.flow.track_id.tolist() == b.flow.track_id.tolist()
         assert 1 in a.flow.track_id and 2 not in a.flow.track_id
     assert twice.left_out == once.left_out == [1, 1, 1]
+
+
+def _central_difference_residuals(rng, n_tracks, n):
+    """Normalised residuals of static points: central differences of white positions."""
+    x = rng.normal(size=(n_tracks, n + 2))
+    return (x[:, 2:] - x[:, :-2]) / np.sqrt(2.0)
+
+
+def _ar1(rng, n_tracks, n, rho):
+    z = np.empty((n_tracks, n))
+    z[:, 0] = rng.normal(size=n_tracks)
+    for k in range(1, n):
+        z[:, k] = rho * z[:, k - 1] + np.sqrt(1 - rho * rho) * rng.normal(size=n_tracks)
+    return z
+
+
+def _flagged(seqs, calibration):
+    from vgraph.graph.screening import TrackLedger
+
+    ledger = TrackLedger()
+    for k in range(seqs.shape[1]):
+        ledger.add(np.arange(len(seqs)), seqs[:, k])
+    return ledger.inconsistent(calibration=calibration)
+
+
+def test_null_calibration_keeps_the_model_where_the_model_holds():
+    from vgraph.graph.screening import MODEL_CORRELATION_GAIN, null_calibration
+
+    rng = np.random.default_rng(0)
+    seqs = _central_difference_residuals(rng, 2000, 60)
+    scale, gain = null_calibration(seqs)
+    assert 1.0 <= scale < 1.05 and MODEL_CORRELATION_GAIN <= gain < 1.6
+    assert len(_flagged(seqs, (scale, gain))) <= 2          # false alarms ~1e-4 per track
+    assert null_calibration(seqs[:10]) == (1.0, MODEL_CORRELATION_GAIN)   # too few tracks
+
+
+def test_null_calibration_widens_for_correlated_tracker_errors():
+    """Residuals 1.4 times the noise's variance and AR(1)-correlated (rho 0.8: a tracker's
+    slowly varying error; g = 1 + 2 sum rho^2k = 4.6): the model's test leaves out hundreds of
+    the good tracks, the calibrated one a few at most, and still every drifting track (an
+    offset of 3-4 sigma over its 60 frames)."""
+    from vgraph.graph.screening import null_calibration
+
+    rng = np.random.default_rng(1)
+    good = np.sqrt(1.4) * _ar1(rng, 2000, 60, 0.8)
+    drifting = np.sqrt(1.4) * _ar1(rng, 400, 60, 0.8) + np.linspace(3.0, 4.0, 60)
+    seqs = np.vstack([good, drifting])
+    scale, gain = null_calibration(seqs)
+    assert 1.3 < scale < 1.8 and 3.5 < gain < 5.5
+    model = _flagged(good, (1.0, 1.5))
+    calibrated = _flagged(seqs, (scale, gain))
+    assert len(model) > 200 and len([i for i in calibrated if i < 2000]) <= 5
+    assert sum(2000 + i in calibrated for i in range(400)) >= 390
