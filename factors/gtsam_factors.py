@@ -179,15 +179,41 @@ def _frame_error(residual_fn, sigma, kernel, k, this, values, H):
     per-feature robust factors and converges to the same point."""
     want_h = H is not None
     e, jacobians = residual_fn(values, this.keys(), want_h)
+    rows, jacobians = robust_rows(e, jacobians if want_h else None, sigma, kernel, k)
+    if want_h:
+        for i, J in enumerate(jacobians):  # one per key
+            H[i] = np.asfortranarray(J)
+    return rows
+
+
+def robust_rows(e, jacobians, sigma, kernel, k):
+    """The rows of :func:`_frame_error`: ``sqrt(w_i) e_i / sigma_i`` and the constant loss row.
+
+    Parameters
+    ----------
+    e : array, shape (N,)
+        Residuals, in the units of ``sigma``.
+    jacobians : sequence of arrays, shape (N, d_j), or None
+        ``d e / d x_j`` per key.
+    sigma : float or array, shape (N,)
+    kernel, k
+        As :func:`robust_weights`.
+
+    Returns
+    -------
+    rows : array, shape (N + 1,)
+        Half their squared norm is the kernels' total loss ``sum rho(e_i / sigma_i)``.
+    jacobians : list of arrays, shape (N + 1, d_j), or None
+        The rows' Jacobians as ``noiseModel.Robust`` linearises (the loss row's is zero).
+    """
     r = e / sigma
     w = robust_weights(r, kernel, k)
     s = np.sqrt(w) / sigma
     excess = np.sum(2.0 * robust_loss(r, kernel, k) - w * r * r)
-    if want_h:
-        for i, J in enumerate(jacobians):  # one per key
-            J = J * s[:, None]
-            H[i] = np.asfortranarray(np.vstack([J, np.zeros((1, J.shape[1]))]))
-    return np.concatenate([e * s, [np.sqrt(max(excess, 0.0))]])
+    rows = np.concatenate([e * s, [np.sqrt(max(excess, 0.0))]])
+    if jacobians is None:
+        return rows, None
+    return rows, [np.vstack([J * s[:, None], np.zeros((1, J.shape[1]))]) for J in jacobians]
 
 
 def _frame_factor(keys, residual_fn, arrays, R_body_paper, whiten, sigma, kernel, k):
@@ -441,3 +467,155 @@ def direction_between_factor(key1, key2, sigma):
     """
     return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(2, float(sigma)), [key1, key2],
                               _direction_between_error)
+
+
+# --------------------------------------------------------------------------- many frames at once
+
+class StackedRatesFoe:
+    """Many frames' :func:`rates_foe_frame_factor` s, evaluated together in one numpy pass.
+
+    Each frame's factor is an ordinary ``CustomFactor`` over its own two keys, with the same
+    residual rows, Jacobians and error as :func:`rates_foe_frame_factor` gives it. Its callback
+    looks up the frame's rows in a cache: when the frame's values differ from the cached ones,
+    the rows of *every* frame are computed again in one vectorised pass over all their
+    features from the ``Values`` GTSAM handed it (a batch linearisation hands every factor the
+    same ``Values``, so the first callback computes and the other frames' read). Per frame this
+    costs a cache lookup instead of some thirty small numpy calls, whose per-call overhead
+    dominates at a few hundred features. A frame whose keys a ``Values`` lacks is computed
+    alone, as :func:`rates_foe_frame_factor` computes it.
+
+    Meant for a batch solve (every factor linearised at one ``Values``): an incremental solver
+    relinearising a few factors at a time would recompute every frame for each.
+
+    Parameters
+    ----------
+    R_body_paper : array, shape (3, 3)
+        Paper camera axes in body axes (the same for every frame).
+    kernel : {"huber", "cauchy"} or None
+    k : float
+        Kernel threshold, in sigmas.
+    whiten : bool
+    """
+
+    def __init__(self, R_body_paper, kernel=None, k=1.345, whiten=True):
+        self.R = _check_rotation(R_body_paper)
+        robust_weights(np.zeros(1), kernel, k)  # validates the kernel name early
+        self.kernel, self.k, self.whiten = kernel, float(k), bool(whiten)
+        self._frames = []  # (key_rates, key_direction, meas, sigma)
+        self._stacked = None  # the features of every frame, concatenated (built on first use)
+        self._state = None  # per frame: the (omega, t) the cached rows belong to, shape (K, 6)
+        self._rows = None  # cached residual rows, Jacobians and the loss row, per frame
+
+    def factor(self, key_rates, key_direction, mu, nu, mu_dot, nu_dot, sigma):
+        """One frame's factor (arguments as :func:`rates_foe_frame_factor`); a ``CustomFactor``
+        with an (N+1)-dimensional unit noise model."""
+        meas = tuple(_feature_arrays(mu, nu, mu_dot, nu_dot))
+        n = meas[0].size
+        sig = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(sig) & (sig > 0)):
+            raise ValueError("sigma must be positive and finite")
+        index = len(self._frames)
+        self._frames.append((key_rates, key_direction, meas, sig))
+        self._stacked = self._state = self._rows = None
+        return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(n + 1), [key_rates, key_direction],
+                                  partial(self._error, index))
+
+    def _build(self):
+        """Concatenate the frames' features; per feature the constant parts of the residual."""
+        mu, nu, mu_dot, nu_dot = (np.concatenate([f[2][i] for f in self._frames])
+                                  for i in range(4))
+        sig = np.concatenate([f[3] for f in self._frames])
+        counts = np.array([f[2][0].size for f in self._frames])
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        frame_of = np.repeat(np.arange(len(self._frames)), counts)
+        # rows of frame m are [starts[m] + m, starts[m] + m + counts[m]]: its features, then the
+        # loss row, so that each factor's rows are one slice of the stacked arrays
+        row_of = np.arange(len(mu)) + frame_of
+        # rotational_flow_matrix's two rows, per feature (mu_R = A0 . omega, nu_R = A1 . omega)
+        A0 = np.column_stack([mu * nu, -(1.0 + mu * mu), nu])
+        A1 = np.column_stack([1.0 + nu * nu, -mu * nu, -mu])
+        self._stacked = dict(mu=mu, nu=nu, mu_dot=mu_dot, nu_dot=nu_dot, sig=sig, A0=A0, A1=A1,
+                             counts=counts, starts=starts, frame_of=frame_of, row_of=row_of,
+                             loss_row=starts + np.arange(len(counts)) + counts)
+
+    def _error(self, index, this, values, H):
+        key_w, key_t = self._frames[index][0], self._frames[index][1]
+        omega = values.atVector(key_w)
+        t = values.atUnit3(key_t).point3()
+        state = self._state
+        if state is None or not (np.array_equal(state[index, :3], omega)
+                                 and np.array_equal(state[index, 3:], t)):
+            if not self._compute_all(values):
+                return self._alone(index, values, H)
+        e, J_w, J_t = self._rows
+        a = self._stacked["starts"][index] + index
+        b = a + self._stacked["counts"][index] + 1
+        if H is not None:
+            H[0] = np.asfortranarray(J_w[a:b])
+            H[1] = np.asfortranarray(J_t[a:b])
+        return e[a:b].copy()
+
+    def _alone(self, index, values, H):
+        """Frame ``index`` computed by itself (its keys' values, not the stacked pass)."""
+        key_w, key_t, meas, sig = self._frames[index]
+        fn = partial(_rates_foe_frame_residual, meas, self.R, self.whiten)
+        return _frame_error(fn, sig, self.kernel, self.k, _Keys((key_w, key_t)), values, H)
+
+    def _compute_all(self, values):
+        """Every frame's rows at ``values`` into the cache; False if a key is missing."""
+        if self._stacked is None:
+            self._build()
+        K = len(self._frames)
+        state = np.empty((K, 6))
+        basis = np.empty((K, 3, 2))
+        try:
+            for m, (key_w, key_t, _, _) in enumerate(self._frames):
+                state[m, :3] = values.atVector(key_w)
+                Hd = np.zeros((3, 2), order="F")
+                state[m, 3:] = values.atUnit3(key_t).point3(Hd)
+                basis[m] = Hd
+        except RuntimeError:  # a key not in these values (a solver holding a subset)
+            return False
+        s_ = self._stacked
+        mu, nu, A0, A1, f = s_["mu"], s_["nu"], s_["A0"], s_["A1"], s_["frame_of"]
+        omega_cam = state[:, :3] @ self.R  # R^T omega per frame, as rows
+        w = omega_cam[f]
+        t = state[f, 3:]
+        a = s_["mu_dot"] - np.einsum("ij,ij->i", A0, w)
+        b = s_["nu_dot"] - np.einsum("ij,ij->i", A1, w)
+        g1 = mu * t[:, 2] - t[:, 0]
+        g2 = nu * t[:, 2] - t[:, 1]
+        e = a * g2 - b * g1
+        de_dw = -A0 * g2[:, None] + A1 * g1[:, None]
+        de_dt = np.column_stack([b, -a, a * nu - b * mu])
+        if self.whiten:  # as foe_residual(whiten=True)
+            s = np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-300)
+            e = e / s
+            ds_dt = np.column_stack([-g1, -g2, g1 * mu + g2 * nu]) / s[:, None]
+            de_dw = de_dw / s[:, None]
+            de_dt = de_dt / s[:, None] - (e / s)[:, None] * ds_dt
+        # as _frame_error: rows sqrt(w) e / sigma, then one loss row per frame
+        r = e / s_["sig"]
+        wts = robust_weights(r, self.kernel, self.k)
+        scale = np.sqrt(wts) / s_["sig"]
+        excess = np.bincount(f, weights=2.0 * robust_loss(r, self.kernel, self.k) - wts * r * r,
+                             minlength=K)
+        n_rows = len(mu) + K
+        rows, row_w, row_t = np.zeros(n_rows), np.zeros((n_rows, 3)), np.zeros((n_rows, 2))
+        ro = s_["row_of"]
+        rows[ro] = e * scale
+        rows[s_["loss_row"]] = np.sqrt(np.maximum(excess, 0.0))
+        row_w[ro] = (de_dw @ self.R.T) * scale[:, None]
+        row_t[ro] = np.einsum("ij,ijk->ik", de_dt, basis[f]) * scale[:, None]
+        self._rows, self._state = (rows, row_w, row_t), state
+        return True
+
+
+class _Keys:
+    """Stands in for a factor's ``this`` where only ``keys()`` is asked."""
+
+    def __init__(self, keys):
+        self._keys = list(keys)
+
+    def keys(self):
+        return self._keys

@@ -26,8 +26,8 @@ from .gtsam_factors import _frame_error
 def cross_rows(a, b):
     """Row-wise ``a x b`` of arrays (N, 3) or (3,) broadcast against (N, 3); ``np.cross``
     without its per-call axis handling, which dominates at these sizes."""
-    a, b = np.broadcast_arrays(a, b)
-    out = np.empty(a.shape)
+    a, b = np.asarray(a), np.asarray(b)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
     out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]

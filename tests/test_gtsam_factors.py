@@ -189,6 +189,48 @@ def test_frame_factor_linearises_as_per_feature_factors(kernel, whiten):
     np.testing.assert_allclose(frame.error(va), _graph(per_feature).error(va), rtol=1e-12)
 
 
+@pytest.mark.parametrize("kernel", [None, "huber", "cauchy"])
+@pytest.mark.parametrize("whiten", [True, False])
+def test_stacked_frames_linearise_as_frame_factors(kernel, whiten):
+    """StackedRatesFoe's factors == one rates_foe_frame_factor per frame: same rows, Jacobians
+    and error, whether the cache is fresh, reused (error then linearize at one Values), stale
+    (some frames moved) or bypassed (a Values without every frame's keys)."""
+    rng = np.random.default_rng(5)
+    R = _tilted(25.0)
+    stacked = gf.StackedRatesFoe(R, kernel, 1.345, whiten)
+    alone, ours, values, keys = [], [], gtsam.Values(), []
+    for m in range(4):
+        n = 10 + 5 * m  # frames of different sizes
+        meas, omega, t = _features(rng, R, n=n, noise=0.01)
+        meas = list(meas)
+        meas[2] = meas[2] + np.where(np.arange(n) < 2, 0.5, 0.0)  # outliers
+        sigma = rng.uniform(0.005, 0.02, n)
+        alone.append(gf.rates_foe_frame_factor(W(m), T(m), *meas, R, sigma, kernel, 1.345,
+                                               whiten))
+        keys += [W(m), T(m)]
+        values.insert(W(m), omega + rng.normal(scale=0.02, size=3))
+        values.insert(T(m), gtsam.Unit3(t + rng.normal(scale=0.05, size=3)))
+        ours.append(stacked.factor(W(m), T(m), *meas, sigma))
+
+    def check(v, keys_v):
+        np.testing.assert_allclose(_graph(ours).error(v), _graph(alone).error(v), rtol=1e-12)
+        np.testing.assert_allclose(_hessian(ours, keys_v, v), _hessian(alone, keys_v, v),
+                                   rtol=1e-9, atol=1e-9)
+
+    check(values, keys)
+    check(values, keys)  # cached rows
+    moved = gtsam.Values(values)
+    moved.update(W(2), values.atVector(W(2)) + 0.01)  # one frame moved: the cache is stale
+    check(moved, keys)
+    # a Values holding frame 1 alone: that frame computed by itself
+    one = gtsam.Values()
+    one.insert(W(1), values.atVector(W(1)))
+    one.insert(T(1), values.atUnit3(T(1)))
+    np.testing.assert_allclose(ours[1].error(one), alone[1].error(one), rtol=1e-12)
+    np.testing.assert_allclose(_hessian([ours[1]], [W(1), T(1)], one),
+                               _hessian([alone[1]], [W(1), T(1)], one), rtol=1e-9, atol=1e-9)
+
+
 def test_bad_input_is_reported():
     with pytest.raises(ValueError, match="robust kernel"):
         gf.noise_model(1.0, "tukey")

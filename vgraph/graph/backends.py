@@ -82,6 +82,62 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
     return values
 
 
+def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
+    """:func:`levenberg_marquardt`'s schedule and stopping rule on a small problem in numpy.
+
+    For a frame solved alone (five unknowns): GTSAM's elimination of a five-dimensional system
+    costs less than the Python around it, so the normal equations are solved here.
+
+    Parameters
+    ----------
+    rows_fn : callable
+        ``rows_fn(x, want_jacobian) -> (r, J)``: whitened residual rows (cost ``r.r / 2``) and,
+        if asked, their Jacobian in the tangent space, shape (len(r), dim) (else None).
+    x0
+        Starting point, any object ``retract`` and ``rows_fn`` understand.
+    retract : callable
+        ``retract(x, delta) -> x'``, ``delta`` shape (dim,).
+    dim : int
+        Tangent dimension.
+    max_iterations : int
+
+    Returns
+    -------
+    The last point accepted (``x0`` if no step lowers the cost).
+    """
+    absolute_tol = LM_COST_DECREASE_PER_DIM * float(dim)
+    x = x0
+    r, J = rows_fn(x, True)
+    error = 0.5 * float(r @ r)
+    lam = LM_LAMBDA_INITIAL
+    eye = np.eye(dim)
+    for _ in range(int(max_iterations)):
+        JtJ, g = J.T @ J, J.T @ r
+        while True:
+            try:
+                delta = -np.linalg.solve(JtJ + lam * eye, g)
+            except np.linalg.LinAlgError:  # indefinite: damp harder
+                delta = None
+            if delta is not None and np.all(np.isfinite(delta)):
+                candidate = retract(x, delta)
+                new_r, _ = rows_fn(candidate, False)
+                new_error = 0.5 * float(new_r @ new_r)
+                model = r + J @ delta
+                predicted = error - 0.5 * float(model @ model)
+                if predicted > 0 and (error - new_error) / predicted > LM_MIN_MODEL_FIDELITY:
+                    lam = lam / LM_LAMBDA_FACTOR
+                    break
+            lam *= LM_LAMBDA_FACTOR
+            if lam > LM_LAMBDA_MAX:
+                return x  # no step lowers the cost: at the minimum
+        decrease = error - new_error
+        x, error = candidate, new_error
+        if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
+            break
+        r, J = rows_fn(x, True)
+    return x
+
+
 def covariance(cov_fn, key, n):
     """``cov_fn(key)`` as an n x n array, NaN if ``cov_fn`` is None or GTSAM cannot give it."""
     if cov_fn is None:

@@ -62,10 +62,12 @@ def attitude_chain(omegas, t_s):
 
 def tangent_basis(c):
     """Two unit vectors (3, 2) completing unit ``c`` to a right-handed basis."""
-    a = np.array([1.0, 0.0, 0.0]) if abs(c[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    b1 = np.cross(c, a)
-    b1 /= np.linalg.norm(b1)
-    return np.column_stack([b1, np.cross(c, b1)])
+    x, y, z = float(c[0]), float(c[1]), float(c[2])
+    # c x (1, 0, 0) or c x (0, 1, 0), written out (np.cross's overhead dominates at this size)
+    b1 = np.array([0.0, z, -y]) if abs(x) < 0.9 else np.array([-z, 0.0, x])
+    b1 /= np.sqrt(b1 @ b1)
+    b2 = np.array([y * b1[2] - z * b1[1], z * b1[0] - x * b1[2], x * b1[1] - y * b1[0]])
+    return np.column_stack([b1, b2])
 
 
 def _unit_rays(flow, index):

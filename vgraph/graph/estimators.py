@@ -82,7 +82,8 @@ class TwoStageRun:
 
     def __init__(self, log, rate_backend, angle_backend, warm=None, keep=None, rotations=None):
         self.log = log
-        self.rates = RateStage(log, warm, keep, rotations)
+        self.rates = RateStage(log, warm, keep, rotations,
+                               stacked=not rate_backend.incremental)
         self.angles = WindAngleStage(log)
         self.rate_backend, self.angle_backend = rate_backend, angle_backend
         #: Chords measured so far, by the pair's last frame.

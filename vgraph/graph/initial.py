@@ -7,14 +7,13 @@ frame no candidate explains is solved alone from the best one (:func:`initial_gu
 """
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import T, W
 
 from vgraph.factors import gtsam_factors as gf
 from vgraph.factors.foe_residual import expands, foe_residual, translational_flow_estimate
 from vgraph.factors.frames import velocity_direction_from_wind_angles, wind_angles_from_velocity
 from vgraph.frame import solve_j3_rates
 
-from .backends import levenberg_marquardt
+from .backends import dense_levenberg_marquardt
 from .parameters import REFINE_MEDIAN_LOSS, VALLEY_SEARCH_MAX_SNR
 
 
@@ -68,21 +67,36 @@ def frame_losses(frame, sigma_flow, params, omega_body, t_cam):
 
 def refined_guess(frame, sigma_flow, params, omega0, t0):
     """(omega_body, t_cam) of the frame alone, by Levenberg-Marquardt from (omega0, t0) with a
-    weak prior (``initial_rate_sigma``) on the rates; (omega0, t0) if GTSAM fails."""
-    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    weak prior (``initial_rate_sigma``) on the rates.
+
+    The graph of :func:`~vgraph.factors.gtsam_factors.rates_foe_frame_factor` and a
+    ``PriorFactorVector``, solved by :func:`~vgraph.graph.backends.dense_levenberg_marquardt`
+    (rates, then the ``Unit3`` tangent; GTSAM's retractions): the same steps as
+    :func:`~vgraph.graph.backends.levenberg_marquardt` on that graph, without GTSAM's per-call
+    overhead on a five-dimensional system.
+    """
     f, R = frame.flow, frame.R_body_paper
-    graph.add(gf.rates_foe_frame_factor(W(0), T(0), f.mu, f.nu, f.mu_dot, f.nu_dot, R,
-                                        sigma_flow, params.robust_kernel,
-                                        params.robust_threshold))
-    graph.add(gtsam.PriorFactorVector(
-        W(0), omega0, gtsam.noiseModel.Isotropic.Sigma(3, params.initial_rate_sigma)))
-    values.insert(W(0), omega0)
-    values.insert(T(0), gtsam.Unit3(t0))
-    try:
-        result = levenberg_marquardt(graph, values, params)
-    except RuntimeError:
-        return omega0, t0
-    omega, t = result.atVector(W(0)), result.atUnit3(T(0)).point3()
+    meas = (f.mu, f.nu, f.mu_dot, f.nu_dot)
+    omega0 = np.asarray(omega0, float)
+    prior_sigma = float(params.initial_rate_sigma)
+    kernel, k = params.robust_kernel, params.robust_threshold
+
+    def rows(x, want_h):
+        omega, unit = x
+        e, J_w, J_t = gf._rates_foe_residual(meas, R, True, omega, unit, want_h)
+        r, J = gf.robust_rows(e, None if not want_h else (J_w, J_t), sigma_flow, kernel, k)
+        r = np.concatenate([r, (omega - omega0) / prior_sigma])
+        if not want_h:
+            return r, None
+        J = np.vstack([np.hstack(J), np.hstack([np.eye(3) / prior_sigma, np.zeros((3, 2))])])
+        return r, J
+
+    def retract(x, delta):
+        return x[0] + delta[:3], x[1].retract(delta[3:])
+
+    omega, unit = dense_levenberg_marquardt(rows, (omega0, gtsam.Unit3(t0)), retract, 5,
+                                            params.max_iterations)
+    t = unit.point3()
     if not expands(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega, t):
         t = -t  # the mirror solution of Eq. 38
     return omega, t

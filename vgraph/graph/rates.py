@@ -19,16 +19,21 @@ from .initial import initial_guess, nominal_direction
 from .priors import chain_start, direction_walk, rate_walk
 
 
-def rates_factors(frame, params, sigma_flow, t_ref):
+def rates_factors(frame, params, sigma_flow, t_ref, stacked=None):
     """Stage-one feature factors of one frame (list).
 
     ``sigma_flow``: flow noise, 1/s (the whitened residual's sigma); the raw residual uses one
     sigma per frame at the direction ``t_ref``
-    (:func:`~vgraph.factors.gtsam_factors.raw_residual_sigma`).
+    (:func:`~vgraph.factors.gtsam_factors.raw_residual_sigma`). ``stacked``: a
+    :class:`~vgraph.factors.gtsam_factors.StackedRatesFoe` of the frame's rotation and
+    kernel, to make the per-frame factor from (a batch solve's: the same factor, evaluated
+    with every other frame's at once).
     """
     f, R = frame.flow, frame.R_body_paper
     sigma = (sigma_flow if params.whitened
              else gf.raw_residual_sigma(f.mu, f.nu, t_ref, sigma_flow))
+    if params.layout == "frame" and stacked is not None:
+        return [stacked.factor(W(frame.k), T(frame.k), f.mu, f.nu, f.mu_dot, f.nu_dot, sigma)]
     if params.layout == "frame":
         return [gf.rates_foe_frame_factor(W(frame.k), T(frame.k), f.mu, f.nu, f.mu_dot, f.nu_dot,
                                           R, sigma, params.robust_kernel,
@@ -55,6 +60,10 @@ class RateStage:
         ``{k: factors}``: relative-rotation factors whose later frame is ``k``
         (:func:`vgraph.graph.attitude.relative_rotation_factor`). Given (even empty), every
         frame gets an attitude key ``R(k)`` tied to its rates.
+    stacked : bool
+        Make the frames' factors from one
+        :class:`~vgraph.factors.gtsam_factors.StackedRatesFoe` (for a batch solve, which
+        linearises every frame at one ``Values``; an incremental one relinearises a few).
 
     Attributes
     ----------
@@ -63,8 +72,12 @@ class RateStage:
         estimate once :meth:`update_previous` has been called.
     """
 
-    def __init__(self, log, warm=None, keep=None, rotations=None):
+    def __init__(self, log, warm=None, keep=None, rotations=None, stacked=False):
         self.log = log
+        p = log.params
+        self.stacked = (gf.StackedRatesFoe(log.R_body_paper, p.robust_kernel,
+                                           p.robust_threshold, p.whitened)
+                        if stacked and p.layout == "frame" else None)
         self.warm, self.keep = warm, keep
         self.rotations = rotations
         self._attitude = None  # (R, omega) of the last frame added, with attitude keys
@@ -93,7 +106,7 @@ class RateStage:
         if frame.ok:
             values.insert(T(k), gtsam.Unit3(t0))
             keys.append(T(k))
-            for factor in rates_factors(frame, p, sigma_flow, t0):
+            for factor in rates_factors(frame, p, sigma_flow, t0, self.stacked):
                 graph.add(factor)
             j = self.last_direction_k
             if j is not None and frame.t_s - log.frames[j].t_s < max_direction_gap_s:
