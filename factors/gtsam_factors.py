@@ -503,7 +503,7 @@ class StackedRatesFoe:
         self.kernel, self.k, self.whiten = kernel, float(k), bool(whiten)
         self._frames = []  # (key_rates, key_direction, meas, sigma)
         self._stacked = None  # the features of every frame, concatenated (built on first use)
-        self._state = None  # per frame: the (omega, t) the cached rows belong to, shape (K, 6)
+        self._state = None  # per frame: the bytes of the (omega, t) the cached rows are at
         self._rows = None  # cached residual rows, Jacobians and the loss row, per frame
 
     def factor(self, key_rates, key_direction, mu, nu, mu_dot, nu_dot, sigma):
@@ -521,34 +521,34 @@ class StackedRatesFoe:
                                   partial(self._error, index))
 
     def _build(self):
-        """Concatenate the frames' features; per feature the constant parts of the residual."""
-        mu, nu, mu_dot, nu_dot = (np.concatenate([f[2][i] for f in self._frames])
-                                  for i in range(4))
-        sig = np.concatenate([f[3] for f in self._frames])
+        """Concatenate the frames' features, each frame's followed by one row for its loss row
+        (so that a factor's rows are one slice of the stacked arrays); per row the constant
+        parts of the residual."""
         counts = np.array([f[2][0].size for f in self._frames])
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        frame_of = np.repeat(np.arange(len(self._frames)), counts)
-        # rows of frame m are [starts[m] + m, starts[m] + m + counts[m]]: its features, then the
-        # loss row, so that each factor's rows are one slice of the stacked arrays
-        row_of = np.arange(len(mu)) + frame_of
-        # rotational_flow_matrix's two rows, per feature (mu_R = A0 . omega, nu_R = A1 . omega)
-        A0 = np.column_stack([mu * nu, -(1.0 + mu * mu), nu])
-        A1 = np.column_stack([1.0 + nu * nu, -mu * nu, -mu])
+        pad = [np.zeros(1)]
+        mu, nu, mu_dot, nu_dot = (np.concatenate([x for f in self._frames for x in (f[2][i], pad[0])])
+                                  for i in range(4))
+        sig = np.concatenate([x for f in self._frames for x in (f[3], np.ones(1))])
+        frame_of = np.repeat(np.arange(len(counts)), counts + 1)
+        loss_row = np.cumsum(counts + 1) - 1
+        feature = np.ones(len(mu))
+        feature[loss_row] = 0.0
+        # rotational_flow_matrix's entries (mu_R = A0 . omega, nu_R = A1 . omega)
+        A0 = (mu * nu, -(1.0 + mu * mu), nu)
+        A1 = (1.0 + nu * nu, -mu * nu, -mu)
         self._stacked = dict(mu=mu, nu=nu, mu_dot=mu_dot, nu_dot=nu_dot, sig=sig, A0=A0, A1=A1,
-                             counts=counts, starts=starts, frame_of=frame_of, row_of=row_of,
-                             loss_row=starts + np.arange(len(counts)) + counts)
+                             counts=counts, starts=loss_row - counts, frame_of=frame_of,
+                             loss_row=loss_row, feature=feature)
 
     def _error(self, index, this, values, H):
         key_w, key_t = self._frames[index][0], self._frames[index][1]
-        omega = values.atVector(key_w)
-        t = values.atUnit3(key_t).point3()
-        state = self._state
-        if state is None or not (np.array_equal(state[index, :3], omega)
-                                 and np.array_equal(state[index, 3:], t)):
+        # the frame's values, bytes for bytes (cheaper than comparing arrays)
+        state = values.atVector(key_w).tobytes() + values.atUnit3(key_t).point3().tobytes()
+        if self._state is None or self._state[index] != state:
             if not self._compute_all(values):
                 return self._alone(index, values, H)
         e, J_w, J_t = self._rows
-        a = self._stacked["starts"][index] + index
+        a = self._stacked["starts"][index]
         b = a + self._stacked["counts"][index] + 1
         if H is not None:
             H[0] = np.asfortranarray(J_w[a:b])
@@ -578,36 +578,41 @@ class StackedRatesFoe:
             return False
         s_ = self._stacked
         mu, nu, A0, A1, f = s_["mu"], s_["nu"], s_["A0"], s_["A1"], s_["frame_of"]
-        omega_cam = state[:, :3] @ self.R  # R^T omega per frame, as rows
-        w = omega_cam[f]
-        t = state[f, 3:]
-        a = s_["mu_dot"] - np.einsum("ij,ij->i", A0, w)
-        b = s_["nu_dot"] - np.einsum("ij,ij->i", A1, w)
-        g1 = mu * t[:, 2] - t[:, 0]
-        g2 = nu * t[:, 2] - t[:, 1]
+        # foe_residual written out per component over every row: a few dozen whole-array
+        # operations instead of a few dozen per frame
+        w0, w1, w2 = (state[:, :3] @ self.R)[f].T  # R^T omega, paper camera axes
+        t0, t1, t2 = state[f, 3:].T
+        a = s_["mu_dot"] - (A0[0] * w0 + A0[1] * w1 + A0[2] * w2)
+        b = s_["nu_dot"] - (A1[0] * w0 + A1[1] * w1 + A1[2] * w2)
+        g1 = mu * t2 - t0
+        g2 = nu * t2 - t1
         e = a * g2 - b * g1
-        de_dw = -A0 * g2[:, None] + A1 * g1[:, None]
-        de_dt = np.column_stack([b, -a, a * nu - b * mu])
+        de_dw = [A1[j] * g1 - A0[j] * g2 for j in range(3)]
+        de_dt = [b, -a, a * nu - b * mu]
         if self.whiten:  # as foe_residual(whiten=True)
-            s = np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-300)
-            e = e / s
-            ds_dt = np.column_stack([-g1, -g2, g1 * mu + g2 * nu]) / s[:, None]
-            de_dw = de_dw / s[:, None]
-            de_dt = de_dt / s[:, None] - (e / s)[:, None] * ds_dt
-        # as _frame_error: rows sqrt(w) e / sigma, then one loss row per frame
+            inv_s = 1.0 / np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-300)
+            e = e * inv_s
+            ds_dt = (-g1 * inv_s, -g2 * inv_s, (g1 * mu + g2 * nu) * inv_s)
+            de_dw = [x * inv_s for x in de_dw]
+            de_dt = [(x - e * d) * inv_s for x, d in zip(de_dt, ds_dt)]
+        # as _frame_error: rows sqrt(w) e / sigma, then each frame's loss row
         r = e / s_["sig"]
         wts = robust_weights(r, self.kernel, self.k)
-        scale = np.sqrt(wts) / s_["sig"]
-        excess = np.bincount(f, weights=2.0 * robust_loss(r, self.kernel, self.k) - wts * r * r,
-                             minlength=K)
-        n_rows = len(mu) + K
-        rows, row_w, row_t = np.zeros(n_rows), np.zeros((n_rows, 3)), np.zeros((n_rows, 2))
-        ro = s_["row_of"]
-        rows[ro] = e * scale
+        scale = np.sqrt(wts) / s_["sig"] * s_["feature"]  # zero on the loss rows
+        excess = np.bincount(f, weights=(2.0 * robust_loss(r, self.kernel, self.k) - wts * r * r)
+                             * s_["feature"], minlength=K)
+        rows = e * scale
         rows[s_["loss_row"]] = np.sqrt(np.maximum(excess, 0.0))
-        row_w[ro] = (de_dw @ self.R.T) * scale[:, None]
-        row_t[ro] = np.einsum("ij,ijk->ik", de_dt, basis[f]) * scale[:, None]
-        self._rows, self._state = (rows, row_w, row_t), state
+        de_dw = [x * scale for x in de_dw]
+        R = self.R  # to body axes, written out: a (M, 3) @ (3, 3) product is BLAS-threaded
+        row_w = np.column_stack([R[i, 0] * de_dw[0] + R[i, 1] * de_dw[1] + R[i, 2] * de_dw[2]
+                                 for i in range(3)])
+        B = basis.reshape(K, 6)[f]  # each row's Unit3 basis, (3, 2) row-major
+        de_dt = [x * scale for x in de_dt]
+        row_t = np.column_stack([de_dt[0] * B[:, 0] + de_dt[1] * B[:, 2] + de_dt[2] * B[:, 4],
+                                 de_dt[0] * B[:, 1] + de_dt[1] * B[:, 3] + de_dt[2] * B[:, 5]])
+        self._rows = (rows, row_w, row_t)
+        self._state = [row[:3].tobytes() + row[3:].tobytes() for row in state]
         return True
 
 

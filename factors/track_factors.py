@@ -100,6 +100,100 @@ def attitude_kinematics_factor(key_Ra, key_Rb, key_wa, key_wb, dt, sigma):
                               [key_Ra, key_Rb, key_wa, key_wb], partial(_attitude_error, dt))
 
 
+def _skews(v):
+    """``[v]x`` of each row of ``v`` (K, 3), shape (K, 3, 3)."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return S
+
+
+#: Largest step rotation (rad) the stacked kinematics take in numpy; a larger one (never a
+#: step between frames) is computed by GTSAM's ``Logmap``, robust up to pi.
+_STACKED_MAX_ANGLE = 3.0
+
+
+class StackedAttitudeKinematics:
+    """Many :func:`attitude_kinematics_factor` s, evaluated together in one numpy pass.
+
+    As :class:`vgraph.factors.gtsam_factors.StackedRatesFoe` does for the flow factors: each
+    step is an ordinary ``CustomFactor`` over its four keys with the same error and Jacobians
+    as :func:`attitude_kinematics_factor`, whose callback reads a cache that the first callback
+    at new values fills for every step at once (``Logmap`` and its derivative, the rotation
+    increment). A step whose keys a ``Values`` lacks is computed alone. For batch solves.
+    """
+
+    def __init__(self):
+        self._steps = []  # (keys, dt)
+        self._state = None  # per step: the bytes of the values its cached rows are at
+        self._rows = None
+
+    def factor(self, key_Ra, key_Rb, key_wa, key_wb, dt, sigma):
+        """One step's factor (arguments as :func:`attitude_kinematics_factor`)."""
+        index = len(self._steps)
+        self._steps.append(((key_Ra, key_Rb, key_wa, key_wb), float(dt)))
+        self._state = self._rows = None
+        return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(3, float(sigma)),
+                                  [key_Ra, key_Rb, key_wa, key_wb], partial(self._error, index))
+
+    @staticmethod
+    def _read(values, keys):
+        ka, kb, kwa, kwb = keys
+        return (values.atRot3(ka).matrix(), values.atRot3(kb).matrix(), values.atVector(kwa),
+                values.atVector(kwb))
+
+    def _error(self, index, this, values, H):
+        keys, dt = self._steps[index]
+        state = b"".join(x.tobytes() for x in self._read(values, keys))
+        if self._state is None or self._state[index] != state:
+            if not self._compute_all(values):
+                return _attitude_error(dt, this, values, H)
+        e, J = self._rows
+        if H is not None:
+            for i in range(4):
+                H[i] = np.asfortranarray(J[i][index])
+        return e[index].copy()
+
+    def _compute_all(self, values):
+        """Every step's error and Jacobians at ``values`` into the cache; False if a key is
+        missing or a step turns by more than :data:`_STACKED_MAX_ANGLE`."""
+        try:
+            read = [self._read(values, keys) for keys, _ in self._steps]
+        except RuntimeError:  # a key not in these values (a solver holding a subset)
+            return False
+        Ra, Rb, wa, wb = (np.array([r[i] for r in read]) for i in range(4))
+        dt = np.array([d for _, d in self._steps])[:, None]
+        E = np.einsum("kji,kjl->kil", Ra, Rb)  # Ra^T Rb
+        # Logmap: angle from the trace, axis from the skew part (no step is near pi)
+        v = np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0],
+                      E[:, 1, 0] - E[:, 0, 1]], axis=1)
+        cos = np.clip(0.5 * (np.einsum("kii->k", E) - 1.0), -1.0, 1.0)
+        angle = np.arccos(cos)
+        if np.any(angle > _STACKED_MAX_ANGLE):
+            return False
+        small = angle < 1e-4
+        sin = np.sin(angle)
+        half_over_sinc = np.where(small, 0.5 + angle ** 2 / 12.0,
+                                  0.5 * angle / np.where(small, 1.0, sin))
+        phi = half_over_sinc[:, None] * v
+        # its derivative, the inverse right Jacobian: I + [phi]/2 + c [phi]^2
+        th2 = np.where(small, 1.0, angle ** 2)
+        c = np.where(small, 1.0 / 12.0 + angle ** 2 / 720.0,
+                     1.0 / th2 - (1.0 + cos) / (2.0 * np.where(small, 1.0, angle * sin)))
+        S = _skews(phi)
+        H_log = np.eye(3) + 0.5 * S + c[:, None, None] * (S @ S)
+        # rotation_increment of every step
+        q = dt * dt / 12.0
+        theta = 0.5 * dt * (wa + wb) + q * cross_rows(wa, wb)
+        half = 0.5 * dt[:, :, None] * np.eye(3)
+        J_a = half - q[:, :, None] * _skews(wb)
+        J_b = half + q[:, :, None] * _skews(wa)
+        J = (-H_log @ np.transpose(E, (0, 2, 1)), H_log, -J_a, -J_b)
+        self._rows = (phi - theta, J)
+        self._state = [b"".join(x.tobytes() for x in r) for r in read]
+        return True
+
+
 def _position_error(dt, R_body_paper, this, values, H):
     kpa, kpb, kRa, kRb, kta, ktb, ksa, ksb = this.keys()
     RA, RB = values.atRot3(kRa).matrix(), values.atRot3(kRb).matrix()

@@ -59,6 +59,41 @@ def test_kinematics_jacobians_match_numerical_derivatives():
                             atol=1e-6)
 
 
+def test_stacked_kinematics_match_the_factor_and_numerical_derivatives():
+    """StackedAttitudeKinematics' steps == attitude_kinematics_factor's (error and every
+    Jacobian block), at tiny, ordinary and large step rotations, fresh and cached; each block
+    against central differences; a Values without every step's keys still works."""
+    rng = np.random.default_rng(2)
+    stacked = tf.StackedAttitudeKinematics()
+    values, plain, ours = gtsam.Values(), [], []
+    R = gtsam.Rot3.Expmap(rng.normal(size=3))
+    values.insert(100, R)
+    values.insert(200, rng.normal(size=3))
+    for m, angle in enumerate([1e-9, 1e-5, 0.02, 0.7, 2.5]):
+        axis = rng.normal(size=3)
+        R = R.compose(gtsam.Rot3.Expmap(angle * axis / np.linalg.norm(axis)))
+        values.insert(101 + m, R)
+        values.insert(201 + m, rng.normal(size=3))
+        keys = (100 + m, 101 + m, 200 + m, 201 + m)
+        dt, sigma = 0.03 + 0.01 * m, 0.1 + m
+        plain.append(tf.attitude_kinematics_factor(*keys, dt, sigma))
+        ours.append(stacked.factor(*keys, dt, sigma))
+    for _ in range(2):  # computed, then read from the cache
+        for a, b in zip(plain, ours):
+            np.testing.assert_allclose(b.unwhitenedError(values), a.unwhitenedError(values),
+                                       rtol=1e-9, atol=1e-12)
+            Ja, Jb = a.linearize(values).jacobian()[0], b.linearize(values).jacobian()[0]
+            np.testing.assert_allclose(Jb, Ja, rtol=1e-8, atol=1e-9)
+    m = 2
+    xs = [values.atRot3(100 + m), values.atRot3(101 + m), values.atVector(200 + m),
+          values.atVector(201 + m)]
+    subset = _values(zip((100 + m, 101 + m, 200 + m, 201 + m), xs))  # the other steps' absent
+    np.testing.assert_allclose(ours[m].unwhitenedError(subset),
+                               plain[m].unwhitenedError(subset), rtol=1e-12)
+    single = tf.StackedAttitudeKinematics()
+    _check_factor_jacobians(single.factor(1, 2, 3, 4, 0.05, 1.0), xs)
+
+
 def test_kinematics_vanish_on_a_simulated_flight():
     log = make_synthetic_log(n_frames=6, n_points=50)
     R_bp, dt = log.camera.R_body_paper, log.frame_t_s[1] - log.frame_t_s[0]

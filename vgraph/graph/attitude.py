@@ -33,10 +33,12 @@ def step_sigma(rate_psd, dt):
     return float(np.sqrt(rate_psd * dt ** 3 / 12.0))
 
 
-def attitude_step(k, dt, rate_psd):
-    """Kinematics factor of the step from frame ``k - 1`` to ``k`` (``dt`` s apart)."""
-    return tf.attitude_kinematics_factor(RKEY(k - 1), RKEY(k), W(k - 1), W(k), dt,
-                                         step_sigma(rate_psd, dt))
+def attitude_step(k, dt, rate_psd, stacked=None):
+    """Kinematics factor of the step from frame ``k - 1`` to ``k`` (``dt`` s apart); made by
+    ``stacked`` (a :class:`~vgraph.factors.track_factors.StackedAttitudeKinematics`, for a
+    batch solve) if given."""
+    make = tf.attitude_kinematics_factor if stacked is None else stacked.factor
+    return make(RKEY(k - 1), RKEY(k), W(k - 1), W(k), dt, step_sigma(rate_psd, dt))
 
 
 def gauge_prior(k):

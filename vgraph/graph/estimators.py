@@ -100,12 +100,13 @@ class TwoStageRun:
             t_k = est.atUnit3(T(k)).point3() if frame.ok else self.rates.previous[1]
             self.rates.update_previous(est.atVector(W(k)), t_k)
 
-    def rates_of(self, k):
+    def rates_of(self, k, marginal=True):
         """(omega_body, t_cam or None without features, rate covariance 3x3) of frame ``k``,
-        from the rate backend's current estimate."""
+        from the rate backend's current estimate; the covariance None unless ``marginal``."""
         est = self.rate_backend.estimate()
         t_cam = est.atUnit3(T(k)).point3() if self.log.frames[k].ok else None
-        return est.atVector(W(k)), t_cam, self.rate_backend.marginal(W(k), 3)
+        cov = self.rate_backend.marginal(W(k), 3) if marginal else None
+        return est.atVector(W(k)), t_cam, cov
 
     def add_angles(self, k, sigma_flow, omega_body, t_cam, rate_cov, extra=(), tracks=None):
         """Stage two: frame ``k``'s factors, given stage one's values, into the angle backend;
@@ -287,6 +288,8 @@ class GraphEstimator:
                                      warm=[(r[0], r[1]) for r in rates], keep=[True] * K,
                                      rotations=rotations, moving=1)
             chords = run.chords_ending(rates, sigma)
+        # the marginals of the last pass alone: the screening and the chords use the estimates
+        rates = [(w, t, run.rate_backend.marginal(W(k), 3)) for k, (w, t, _) in enumerate(rates)]
         for k in progress_steps(K, "wind angles", progress):
             run.add_angles(k, sigma, *rates[k], extra=chords.get(k, ()))
         return [run.report(k, rates[k][0], rates[k][2]) for k in range(K)]
@@ -297,6 +300,7 @@ class GraphEstimator:
         earlier pass left each frame, and which frames start there; ``rotations``: the
         chords' relative-rotation factors by later frame (:class:`vgraph.graph.rates.RateStage`);
         ``moving``: how many frames start away from their optimum (default: those not kept).
+        The rates' covariances are None (:meth:`TwoStageRun.rates_of` without marginals).
         """
         run = TwoStageRun(log, self.backend(), self.backend(), warm, keep, rotations)
         if moving is None and keep is not None:
@@ -306,7 +310,7 @@ class GraphEstimator:
             run.rate_backend.free_dims = 5 * max(1, moving)
         for k in progress_steps(len(log.frames), stage, progress):
             run.add_rates(k, log.sigma_flow)
-        return run, [run.rates_of(k) for k in range(len(log.frames))]
+        return run, [run.rates_of(k, marginal=False) for k in range(len(log.frames))]
 
 
 class SmootherEstimator(GraphEstimator):

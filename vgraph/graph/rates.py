@@ -13,6 +13,7 @@ from gtsam.symbol_shorthand import R as RKEY
 from gtsam.symbol_shorthand import T, W
 
 from vgraph.factors import gtsam_factors as gf
+from vgraph.factors import track_factors as tf
 
 from .attitude import attitude_step, gauge_prior, next_attitude
 from .initial import initial_guess, nominal_direction
@@ -62,8 +63,10 @@ class RateStage:
         frame gets an attitude key ``R(k)`` tied to its rates.
     stacked : bool
         Make the frames' factors from one
-        :class:`~vgraph.factors.gtsam_factors.StackedRatesFoe` (for a batch solve, which
-        linearises every frame at one ``Values``; an incremental one relinearises a few).
+        :class:`~vgraph.factors.gtsam_factors.StackedRatesFoe` and the attitude steps' from one
+        :class:`~vgraph.factors.track_factors.StackedAttitudeKinematics` (for a batch solve,
+        which linearises every factor at one ``Values``; an incremental one relinearises a
+        few).
 
     Attributes
     ----------
@@ -78,6 +81,7 @@ class RateStage:
         self.stacked = (gf.StackedRatesFoe(log.R_body_paper, p.robust_kernel,
                                            p.robust_threshold, p.whitened)
                         if stacked and p.layout == "frame" else None)
+        self.stacked_steps = tf.StackedAttitudeKinematics() if stacked else None
         self.warm, self.keep = warm, keep
         self.rotations = rotations
         self._attitude = None  # (R, omega) of the last frame added, with attitude keys
@@ -127,7 +131,7 @@ class RateStage:
             R_prev, omega_prev = self._attitude
             dt = float(self.log.dt_s[k])
             R0 = next_attitude(R_prev, omega_prev, omega0, dt)
-            graph.add(attitude_step(k, dt, self.log.params.rate_psd))
+            graph.add(attitude_step(k, dt, self.log.params.rate_psd, self.stacked_steps))
         values.insert(RKEY(k), gtsam.Rot3(R0))
         keys.append(RKEY(k))
         for factor in self.rotations.get(k, ()):
