@@ -38,6 +38,7 @@ STAGES = (("batch LM", backends.BatchBackend, "estimate"),
           ("marginals", backends.BatchBackend, "marginal"),
           ("initial guesses", rates, "initial_guess"),
           ("chords", estimators.TwoStageRun, "chord_between"),
+          ("chords", estimators.TwoStageRun, "chords_between"),
           ("screening test", estimators, "inconsistent_tracks"))
 
 
@@ -78,7 +79,7 @@ def main(argv=None):
     ap.add_argument("--noise", type=float, default=0.5, help="uniform half-width, px")
     ap.add_argument("--scenario", default="paper")
     args = ap.parse_args(argv)
-    names = [name for name, _, _ in STAGES]
+    names = list(dict.fromkeys(name for name, _, _ in STAGES))
     print("seed | CPU s total | " + " | ".join(names) + " | other | RMS p q r deg/s | "
           "alpha beta deg | within 3 sigma % p q r alpha beta")
     totals = []

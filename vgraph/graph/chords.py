@@ -55,8 +55,8 @@ def attitude_chain(omegas, t_s):
     # tf.rotation_increment of every step at once
     theta = 0.5 * dt * (w[:-1] + w[1:]) + dt * dt / 12.0 * np.cross(w[:-1], w[1:])
     R = [np.eye(3)]
-    for th in theta:
-        R.append(R[-1] @ gtsam.Rot3.Expmap(th).matrix())
+    for step in _expmaps(theta):
+        R.append(R[-1] @ step)
     return np.array(R)
 
 
@@ -103,30 +103,133 @@ def pair_chord(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
         Its covariance with the chord marginalised out (camera j axes), rad^2: the pair's
         relative rotation as a measurement free of the rates.
     """
-    I3, zero = np.eye(3), np.zeros(3)
-    delta, c = np.zeros(3), c0 / np.linalg.norm(c0)
-    H, sig = None, None
+    return pair_chords([m_i], [m_j], [Q], [c0], sigma_bearing, kernel, k)[0]
+
+
+def _expmaps(v):
+    """``Rot3.Expmap`` of each row of ``v`` (P, 3), shape (P, 3, 3) (Rodrigues' formula)."""
+    angle = np.sqrt(np.einsum("pi,pi->p", v, v))
+    small = angle < 1e-8
+    safe = np.where(small, 1.0, angle)
+    a = np.where(small, 1.0, np.sin(angle) / safe)
+    b = np.where(small, 0.5, (1.0 - np.cos(angle)) / (safe * safe))
+    S = np.zeros(v.shape[:1] + (3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return np.eye(3) + a[:, None, None] * S + b[:, None, None] * (S @ S)
+
+
+def _tangent_bases(c):
+    """:func:`tangent_basis` of each row of unit ``c`` (P, 3), shape (P, 3, 2)."""
+    x, y, z = c[:, 0], c[:, 1], c[:, 2]
+    zero = np.zeros_like(x)
+    near_x = np.abs(x) >= 0.9
+    b1 = np.where(near_x[:, None], np.stack([-z, zero, x], 1), np.stack([zero, z, -y], 1))
+    b1 /= np.sqrt(np.einsum("pi,pi->p", b1, b1))[:, None]
+    return np.stack([b1, tf.cross_rows(c, b1)], axis=2)
+
+
+def _rows_cross(a, b):
+    """Row-wise cross product of arrays (..., 3)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def _solve_or_nan(a, b):
+    try:
+        return -np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        return np.full(len(b), np.nan)
+
+
+def pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
+    """:func:`pair_chord` of many pairs at once: the same Gauss-Newton steps, vectorised over
+    the pairs (each pair stops where :func:`pair_chord` alone would).
+
+    Parameters
+    ----------
+    m_i, m_j : sequence of arrays, shape (N_p, 3)
+        Per pair, the unit rays of its tracks (N_p >= 1).
+    Q : sequence of arrays, shape (3, 3)
+    c0 : sequence of arrays, shape (3,)
+    sigma_bearing, kernel, k
+        As :func:`pair_chord`, common to the pairs.
+
+    Returns
+    -------
+    list of (c, cov, delta, cov_delta)
+        Per pair, as :func:`pair_chord`.
+    """
+    P = len(m_i)
+    if P == 0:
+        return []
+    n_max = max(len(m) for m in m_i)
+    # pad each pair to n_max tracks with copies of its first (finite, weight zero)
+    ui, uj = np.empty((P, n_max, 3)), np.empty((P, n_max, 3))
+    mask = np.zeros((P, n_max))
+    for p in range(P):
+        n = len(m_i[p])
+        ui[p], uj[p] = m_i[p][0], m_j[p][0]
+        ui[p, :n], uj[p, :n] = m_i[p], m_j[p]
+        mask[p, :n] = 1.0
+    Q = np.array(Q, dtype=float)
+    c = np.array(c0, dtype=float)
+    c /= np.linalg.norm(c, axis=1)[:, None]
+    delta = np.zeros((P, 3))
+    H = np.zeros((P, 5, 5))
+    sig = np.ones((P, n_max))
+    active = np.ones(P, dtype=bool)
+    floor = 1e-3 * sigma_bearing
     for it in range(PAIR_ITERATIONS):
-        Qd = Q @ gtsam.Rot3.Expmap(delta).matrix()
-        if it < 2:  # each track's sigma, at the start and once more near the answer
-            sig = np.maximum(tf.coplanarity_sigma(I3, zero, Qd, c, m_i, m_j, sigma_bearing),
-                             1e-3 * sigma_bearing)
-        e, J = tf.coplanarity_residual(I3, zero, Qd, c, m_i, m_j, True)
+        Qd = Q @ _expmaps(delta)
+        # coplanarity_residual with R_i = I, p_i = 0, R_j = Qd, p_j = c, each pair at once
+        b_j = np.einsum("pnj,pij->pni", uj, Qd)
+        n = _rows_cross(c[:, None, :], ui)
+        n_len = np.maximum(np.sqrt(np.einsum("pni,pni->pn", n, n)), 1e-300)
+        n_hat = n / n_len[..., None]
+        e = np.einsum("pni,pni->pn", b_j, n_hat)
+        g = (b_j - e[..., None] * n_hat) / n_len[..., None]  # d e / d n
+        if it < 2:  # each track's sigma (coplanarity_sigma), at the start and once more
+            d_i = _rows_cross(g, c[:, None, :])
+            d_i -= np.einsum("pni,pni->pn", d_i, ui)[..., None] * ui
+            d_j = n_hat - np.einsum("pni,pni->pn", n_hat, b_j)[..., None] * b_j
+            new_sig = np.maximum(sigma_bearing * np.sqrt(np.einsum("pni,pni->pn", d_i, d_i)
+                                                         + np.einsum("pni,pni->pn", d_j, d_j)),
+                                 floor)
+            sig = np.where(active[:, None], new_sig, sig)
+        de_dc = _rows_cross(ui, g)
+        J_Rj = _rows_cross(uj, np.einsum("pni,pij->pnj", n_hat, Qd))
         r = e / sig
-        w = robust_weights(r, kernel, k)
-        B = tangent_basis(c)
-        Jx = np.hstack([J[2], J[3] @ B]) / sig[:, None]
-        Jw = Jx * w[:, None]
-        H = Jw.T @ Jx
-        dx = -np.linalg.solve(H + 1e-12 * np.trace(H) * np.eye(5), Jw.T @ r)
-        delta = delta + dx[:3]
-        c = c + B @ dx[3:]
-        c /= np.linalg.norm(c)
-        if np.linalg.norm(dx) < 1e-7 * sigma_bearing:
+        w = robust_weights(r, kernel, k) * mask
+        B = _tangent_bases(c)
+        Jx = np.concatenate([J_Rj, np.einsum("pni,pij->pnj", de_dc, B)], axis=2) / sig[..., None]
+        Jw = Jx * w[..., None]
+        H_new = np.einsum("pni,pnj->pij", Jw, Jx)
+        grad = np.einsum("pni,pn->pi", Jw, r)
+        trace = np.einsum("pii->p", H_new)
+        damped = H_new + 1e-12 * trace[:, None, None] * np.eye(5)
+        try:
+            dx = -np.linalg.solve(damped, grad[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # a singular pair (no weight): NaN, no chord for it
+            dx = np.array([_solve_or_nan(a, b) for a, b in zip(damped, grad)])
+        dx[~active] = 0.0
+        H[active] = H_new[active]
+        delta = delta + dx[:, :3]
+        c = c + np.einsum("pij,pj->pi", B, dx[:, 3:])
+        c /= np.linalg.norm(c, axis=1)[:, None]
+        active &= ~(np.linalg.norm(dx, axis=1) < 1e-7 * sigma_bearing)
+        if not active.any():
             break
-    C = np.linalg.inv(H)
-    # the last step moved c: express the covariance in the basis at c (first order: the same)
-    return c, C[3:, 3:], delta, C[:3, :3]
+    out = []
+    for p in range(P):
+        try:
+            C = np.linalg.inv(H[p])
+        except np.linalg.LinAlgError:
+            C = np.full((5, 5), np.nan)
+        # the last step moved c: express the covariance in the basis at c (first order: the same)
+        out.append((c[p], C[3:, 3:], delta[p], C[:3, :3]))
+    return out
 
 
 @dataclass(frozen=True)
@@ -178,6 +281,62 @@ def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
     -------
     Chord or None
     """
+    return measure_chords(frames, R_body_paper, [omegas], [(i, j)], sigma_bearing, kernel, k,
+                          [direction_mid])[0]
+
+
+def measure_chords(frames, R_body_paper, omegas, pairs, sigma_bearing, kernel, k,
+                   directions_mid):
+    """:func:`measure_chord` of many pairs, their solves vectorised together
+    (:func:`pair_chords`).
+
+    Parameters
+    ----------
+    frames, R_body_paper, sigma_bearing, kernel, k
+        As :func:`measure_chord`.
+    omegas : sequence of arrays, shape (j - i + 1, 3)
+        Per pair, stage one's body rates at its frames ``i .. j``, rad/s.
+    pairs : sequence of (i, j)
+    directions_mid : sequence of array (3,) or None
+        Per pair, as ``direction_mid``.
+
+    Returns
+    -------
+    list of Chord or None
+        One per pair, in order.
+    """
+    R = R_body_paper
+    setups = [_chord_setup(frames, R, w, i, j, d)
+              for w, (i, j), d in zip(omegas, pairs, directions_mid)]
+    solvable = [x for x in setups if x is not None]
+    solved = iter(pair_chords([x[0] for x in solvable], [x[1] for x in solvable],
+                              [x[2][-1] for x in solvable], [x[3] for x in solvable],
+                              sigma_bearing, kernel, k))
+    out = []
+    for (i, j), setup in zip(pairs, setups):
+        if setup is None:
+            out.append(None)
+            continue
+        c, cov, delta, cov_delta = next(solved)
+        if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(cov_delta))):
+            out.append(None)
+            continue
+        Q, t = setup[2], setup[4]
+        # share the rotation correction along the pair, in proportion to time
+        frac = (t - t[0]) / (t[-1] - t[0])
+        Q = Q @ _expmaps(frac[:, None] * delta)
+        dts = np.diff(t)
+        w = np.concatenate([[0.5 * dts[0]], 0.5 * (dts[:-1] + dts[1:]), [0.5 * dts[-1]]])
+        out.append(Chord(i, j, c, tangent_basis(c), REUSE_INFLATION * cov,
+                         w[:, None, None] * (Q @ R.T), Q[-1], float(sigma_bearing),
+                         REUSE_INFLATION * cov_delta))
+    return out
+
+
+def _chord_setup(frames, R, omegas, i, j, direction_mid):
+    """(m_i, m_j, Q (j - i + 1, 3, 3), c0, t) of a pair's solve, or None (too few tracks or a
+    frame without features): the common tracks' rays, camera i from each camera m from the
+    rates, the starting chord and the frames' times."""
     fi, fj = frames[i], frames[j]
     if not (fi.ok and fj.ok):
         return None
@@ -187,7 +346,6 @@ def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
     if len(a) > MAX_CHORD_TRACKS:
         keep = np.linspace(0, len(a) - 1, MAX_CHORD_TRACKS).round().astype(int)
         a, b = a[keep], b[keep]
-    R = R_body_paper
     m_i, m_j = _unit_rays(fi.flow, a), _unit_rays(fj.flow, b)
     t = np.array([f.t_s for f in frames[i:j + 1]])
     # camera i from camera m, for every m in i..j (attitudes relative to frame i)
@@ -197,17 +355,7 @@ def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
     n = tf.cross_rows(m_i, m_j @ Q[-1].T)
     c0 = np.linalg.eigh(n.T @ n)[1][:, 0]
     c0 = c0 if c0 @ mid >= 0 else -c0
-    c, cov, delta, cov_delta = pair_chord(m_i, m_j, Q[-1], c0, sigma_bearing, kernel, k)
-    if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(cov_delta))):
-        return None
-    # share the rotation correction along the pair, in proportion to time
-    frac = (t - t[0]) / (t[-1] - t[0])
-    Q = np.array([q @ gtsam.Rot3.Expmap(f * delta).matrix() for q, f in zip(Q, frac)])
-    dts = np.diff(t)
-    w = np.concatenate([[0.5 * dts[0]], 0.5 * (dts[:-1] + dts[1:]), [0.5 * dts[-1]]])
-    return Chord(i, j, c, tangent_basis(c), REUSE_INFLATION * cov,
-                 w[:, None, None] * (Q @ R.T), Q[-1], float(sigma_bearing),
-                 REUSE_INFLATION * cov_delta)
+    return m_i, m_j, Q, c0, t
 
 
 def chord_residuals(chord, flow_i, flow_j):

@@ -21,7 +21,7 @@ from vgraph.results import FrameEstimate, Status
 
 from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
 from .attitude import relative_rotation_factor, unexplained_frames
-from .chords import chord_factor, measure_chord
+from .chords import chord_factor, measure_chord, measure_chords
 from .noise import CausalFlowNoise
 from .parameters import (NOISE_WARMUP_S, SCREENING_PASSES, SCREENING_SETTLED,
                          GraphParameters)
@@ -132,10 +132,26 @@ class TwoStageRun:
         return measure_chord(log.frames, log.R_body_paper, omegas, i, j, sigma_bearing,
                              p.robust_kernel, p.robust_threshold, t_mid)
 
-    def chord_factors(self, i, j, omegas, t_mid, sigma_flow):
+    def chords_between(self, lag, rates, sigma_flow):
+        """:meth:`chord_between` of every pair ``(j - lag, j)`` of the log, solved together
+        (:func:`~vgraph.graph.chords.measure_chords`), from stage one's ``rates`` (as
+        :meth:`rates_of` gives them): ``{j: Chord or None}``."""
+        log, p = self.log, self.log.params
+        sigma_bearing = sigma_flow * np.sqrt(2.0) * log.dt_s[0]  # rad: pixel noise / focal
+        omegas = np.array([r[0] for r in rates])
+        ends = range(lag, len(rates))
+        chords = measure_chords(log.frames, log.R_body_paper,
+                                [omegas[j - lag:j + 1] for j in ends],
+                                [(j - lag, j) for j in ends], sigma_bearing, p.robust_kernel,
+                                p.robust_threshold, [rates[(2 * j - lag) // 2][1] for j in ends])
+        return dict(zip(ends, chords))
+
+    def chord_factors(self, i, j, omegas, t_mid, sigma_flow, chord=False):
         """The chord factor of frames ``i`` and ``j`` (a list of at most one)
-        (:meth:`chord_between`). The frames it spans count as having wind-angle evidence."""
-        chord = self.chord_between(i, j, omegas, t_mid, sigma_flow)
+        (:meth:`chord_between`, unless ``chord``, already measured, is given). The frames it
+        spans count as having wind-angle evidence."""
+        if chord is False:
+            chord = self.chord_between(i, j, omegas, t_mid, sigma_flow)
         if chord is None:
             return []
         self.chords[j] = chord
@@ -145,12 +161,8 @@ class TwoStageRun:
     def screening_chords(self, rates, sigma_flow):
         """Chords over :data:`~vgraph.graph.screening.SCREENING_CHORD_LAG_S`, for the track
         screening alone: a track too short for the factors' chords still spans these."""
-        lag = self.screening_lag_frames()
-        omegas = np.array([r[0] for r in rates])
-        chords = (self.chord_between(j - lag, j, omegas[j - lag:j + 1],
-                                     rates[(2 * j - lag) // 2][1], sigma_flow)
-                  for j in range(lag, len(rates)))
-        return [c for c in chords if c is not None]
+        chords = self.chords_between(self.screening_lag_frames(), rates, sigma_flow)
+        return [c for c in chords.values() if c is not None]
 
     def chord_ending_at(self, k, sigma_flow):
         """The chord factors of the pair ending at frame ``k``, from the rate backend's current
@@ -186,10 +198,8 @@ class TwoStageRun:
         lag = self.chord_lag_frames()
         if lag == 0:
             return {}
-        omegas = np.array([r[0] for r in rates])
-        return {j: self.chord_factors(j - lag, j, omegas[j - lag:j + 1],
-                                      rates[(2 * j - lag) // 2][1], sigma_flow)
-                for j in range(lag, len(rates))}
+        return {j: self.chord_factors(j - lag, j, None, None, sigma_flow, chord)
+                for j, chord in self.chords_between(lag, rates, sigma_flow).items()}
 
     def rotation_factors(self):
         """``{j: [relative-rotation factor]}`` of the chords measured so far (each pair's
