@@ -3,6 +3,7 @@ from functools import partial
 
 import gtsam
 import numpy as np
+import pytest
 from gtsam.symbol_shorthand import R, X
 
 from vgraph.graph import GraphParameters
@@ -67,3 +68,35 @@ def test_the_stopping_gain_counts_the_free_dimensions():
     tight = levenberg_marquardt(graph, values, params, free_dims=1)
     assert graph.error(tight) <= graph.error(loose)
     assert graph.error(values) > graph.error(loose)
+
+
+def test_dense_marginals_match_gtsam_and_refuse_a_singular_graph():
+    """DenseMarginals == gtsam.Marginals key by key (vector and rotation keys); a graph that
+    leaves a key free raises as GTSAM does, which the backend turns into NaN covariances."""
+    from vgraph.graph.backends import BatchBackend, DenseMarginals
+
+    graph, values = _graph(np.random.default_rng(3))
+    result = levenberg_marquardt(graph, values, GraphParameters())
+    linear = graph.linearize(result)
+    ours, theirs = DenseMarginals(linear, result), gtsam.Marginals(linear, result)
+    for key in [X(0)] + [R(k) for k in range(5)]:
+        np.testing.assert_allclose(ours.marginalCovariance(key), theirs.marginalCovariance(key),
+                                   rtol=1e-9, atol=1e-15)
+    # a key one range factor touches (rank 1 of 3): singular, as GTSAM finds it
+    singular = gtsam.NonlinearFactorGraph(graph)
+    singular.add(gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(1, 0.01), [X(1)],
+                                    partial(_range_error, np.zeros(3))))
+    loose = gtsam.Values(result)
+    loose.insert(X(1), np.array([0.0, 0.0, 2.0]))
+    with pytest.raises(RuntimeError):
+        gtsam.Marginals(singular.linearize(loose), loose).marginalCovariance(X(0))
+    with pytest.raises(RuntimeError):
+        DenseMarginals(singular.linearize(loose), loose).marginalCovariance(X(0))
+    backend = BatchBackend(GraphParameters(max_iterations=1))
+    backend.add(singular, loose, [], 0.0)
+    assert np.all(np.isnan(backend.marginal(X(0), 3)))
+    # a key no factor touches: GTSAM's marginals of the others, as before
+    free = gtsam.Values(result)
+    free.insert(X(1), np.zeros(3))
+    np.testing.assert_allclose(DenseMarginals(linear, free).marginalCovariance(X(0)),
+                               theirs.marginalCovariance(X(0)), rtol=1e-9)

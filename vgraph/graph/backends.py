@@ -183,14 +183,57 @@ class BatchBackend:
 
     def marginal(self, key, n):
         if self._marginals is None:
+            # the linear graph from Python's values: no copy per callback (as in LM)
+            estimate = self.estimate()
+            linear = self.graph.linearize(estimate)
             try:
-                # the linear graph from Python's values: no copy per callback (as in LM)
-                estimate = self.estimate()
-                self._marginals = gtsam.Marginals(self.graph.linearize(estimate), estimate)
+                self._marginals = (DenseMarginals(linear, estimate)
+                                   if estimate.dim() <= DENSE_MARGINALS_MAX_DIM
+                                   else gtsam.Marginals(linear, estimate))
             except RuntimeError:
                 self._marginals = False  # singular: every covariance NaN
         return covariance(self._marginals.marginalCovariance if self._marginals else None,
                           key, n)
+
+
+#: Up to this many dimensions a batch backend's marginals come from one dense inverse of the
+#: information matrix (:class:`DenseMarginals`), above it from ``gtsam.Marginals`` key by key.
+#: A dense inverse costs n^3 / 3 flops and 8 n^2 bytes (0.1 s and 32 MB at 2,000), against
+#: ~3 ms per key for GTSAM where the chords' factors span 46 frames (their cliques are wide).
+DENSE_MARGINALS_MAX_DIM = 2000
+
+
+class DenseMarginals:
+    """Every key's marginal covariance from one dense inverse of a linear graph's information
+    matrix, ``marginalCovariance(key)`` as ``gtsam.Marginals`` gives it (raising
+    ``RuntimeError`` where the information is not positive definite)."""
+
+    def __init__(self, linear, values):
+        ordering, self._slices, at = gtsam.Ordering(), {}, 0
+        for key, dim in _dims(values):
+            ordering.push_back(key)
+            self._slices[key] = slice(at, at + dim)
+            at += dim
+        info, _ = linear.hessian(ordering)
+        if info.shape != (at, at):  # a key no factor touches: GTSAM's marginals skip it
+            self._gtsam = gtsam.Marginals(linear, values)
+            return
+        self._gtsam = None
+        try:
+            L = np.linalg.cholesky(0.5 * (info + info.T))
+            # info^-1 = L^-T L^-1: a key's block from its columns of L^-1 (lower triangular)
+            self._L_inv = np.linalg.inv(L)
+        except np.linalg.LinAlgError:
+            self._L_inv = None
+
+    def marginalCovariance(self, key):
+        if self._gtsam is not None:
+            return self._gtsam.marginalCovariance(key)
+        if self._L_inv is None:
+            raise RuntimeError("information matrix not positive definite")
+        s = self._slices[key]
+        cols = self._L_inv[s.start:, s]
+        return cols.T @ cols
 
 
 class ISAM2Backend:
