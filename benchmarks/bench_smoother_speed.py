@@ -63,7 +63,9 @@ def stage_timer():
         return timed
 
     for name, owner, attr in STAGES:
-        fn = getattr(owner, attr)
+        fn = getattr(owner, attr, None)
+        if fn is None:  # an older version of the code (the "before" figures)
+            continue
         saved.append((owner, attr, fn))
         setattr(owner, attr, wrap(name, fn))
     try:

@@ -521,24 +521,8 @@ class StackedRatesFoe:
                                   partial(self._error, index))
 
     def _build(self):
-        """Concatenate the frames' features, each frame's followed by one row for its loss row
-        (so that a factor's rows are one slice of the stacked arrays); per row the constant
-        parts of the residual."""
-        counts = np.array([f[2][0].size for f in self._frames])
-        pad = [np.zeros(1)]
-        mu, nu, mu_dot, nu_dot = (np.concatenate([x for f in self._frames for x in (f[2][i], pad[0])])
-                                  for i in range(4))
-        sig = np.concatenate([x for f in self._frames for x in (f[3], np.ones(1))])
-        frame_of = np.repeat(np.arange(len(counts)), counts + 1)
-        loss_row = np.cumsum(counts + 1) - 1
-        feature = np.ones(len(mu))
-        feature[loss_row] = 0.0
-        # rotational_flow_matrix's entries (mu_R = A0 . omega, nu_R = A1 . omega)
-        A0 = (mu * nu, -(1.0 + mu * mu), nu)
-        A1 = (1.0 + nu * nu, -mu * nu, -mu)
-        self._stacked = dict(mu=mu, nu=nu, mu_dot=mu_dot, nu_dot=nu_dot, sig=sig, A0=A0, A1=A1,
-                             counts=counts, starts=loss_row - counts, frame_of=frame_of,
-                             loss_row=loss_row, feature=feature)
+        self._stacked = stacked_features([f[2] for f in self._frames],
+                                         [f[3] for f in self._frames])
 
     def _error(self, index, this, values, H):
         key_w, key_t = self._frames[index][0], self._frames[index][1]
@@ -577,43 +561,103 @@ class StackedRatesFoe:
         except RuntimeError:  # a key not in these values (a solver holding a subset)
             return False
         s_ = self._stacked
-        mu, nu, A0, A1, f = s_["mu"], s_["nu"], s_["A0"], s_["A1"], s_["frame_of"]
-        # foe_residual written out per component over every row: a few dozen whole-array
-        # operations instead of a few dozen per frame
-        w0, w1, w2 = (state[:, :3] @ self.R)[f].T  # R^T omega, paper camera axes
-        t0, t1, t2 = state[f, 3:].T
-        a = s_["mu_dot"] - (A0[0] * w0 + A0[1] * w1 + A0[2] * w2)
-        b = s_["nu_dot"] - (A1[0] * w0 + A1[1] * w1 + A1[2] * w2)
-        g1 = mu * t2 - t0
-        g2 = nu * t2 - t1
-        e = a * g2 - b * g1
-        de_dw = [A1[j] * g1 - A0[j] * g2 for j in range(3)]
-        de_dt = [b, -a, a * nu - b * mu]
-        if self.whiten:  # as foe_residual(whiten=True)
-            inv_s = 1.0 / np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-300)
-            e = e * inv_s
-            ds_dt = (-g1 * inv_s, -g2 * inv_s, (g1 * mu + g2 * nu) * inv_s)
-            de_dw = [x * inv_s for x in de_dw]
-            de_dt = [(x - e * d) * inv_s for x, d in zip(de_dt, ds_dt)]
-        # as _frame_error: rows sqrt(w) e / sigma, then each frame's loss row
-        r = e / s_["sig"]
-        wts = robust_weights(r, self.kernel, self.k)
-        scale = np.sqrt(wts) / s_["sig"] * s_["feature"]  # zero on the loss rows
-        excess = np.bincount(f, weights=(2.0 * robust_loss(r, self.kernel, self.k) - wts * r * r)
-                             * s_["feature"], minlength=K)
-        rows = e * scale
-        rows[s_["loss_row"]] = np.sqrt(np.maximum(excess, 0.0))
-        de_dw = [x * scale for x in de_dw]
-        R = self.R  # to body axes, written out: a (M, 3) @ (3, 3) product is BLAS-threaded
-        row_w = np.column_stack([R[i, 0] * de_dw[0] + R[i, 1] * de_dw[1] + R[i, 2] * de_dw[2]
-                                 for i in range(3)])
-        B = basis.reshape(K, 6)[f]  # each row's Unit3 basis, (3, 2) row-major
-        de_dt = [x * scale for x in de_dt]
-        row_t = np.column_stack([de_dt[0] * B[:, 0] + de_dt[1] * B[:, 2] + de_dt[2] * B[:, 4],
-                                 de_dt[0] * B[:, 1] + de_dt[1] * B[:, 3] + de_dt[2] * B[:, 5]])
+        f = s_["frame_of"]
+        w = (state[:, :3] @ self.R)[f].T  # R^T omega, paper camera axes, per row
+        B = basis.reshape(K, 6)[f].T  # each row's Unit3 basis, (3, 2) row-major
+        rows, row_w, row_t = stacked_rows(s_, self.R, self.whiten, self.kernel, self.k, w,
+                                          state[f, 3:].T, B, True)
         self._rows = (rows, row_w, row_t)
         self._state = [row[:3].tobytes() + row[3:].tobytes() for row in state]
         return True
+
+
+def stacked_features(meas, sigma):
+    """The per-row constants of :func:`stacked_rows` for frames ``meas`` (each ``(mu, nu,
+    mu_dot, nu_dot)``, arrays (N_m,)) with residual sigmas ``sigma`` (each (N_m,)).
+
+    The frames' features are concatenated, each frame's followed by one row for its loss row
+    (so that a frame's rows are one slice), with the rotational flow matrix's entries (``mu_R =
+    A0 . omega``, ``nu_R = A1 . omega``), each row's frame and the loss rows' places.
+    """
+    counts = np.array([m[0].size for m in meas])
+    pad = np.zeros(1)
+    mu, nu, mu_dot, nu_dot = (np.concatenate([x for m in meas for x in (m[i], pad)])
+                              for i in range(4))
+    sig = np.concatenate([x for sg in sigma for x in (sg, np.ones(1))])
+    frame_of = np.repeat(np.arange(len(counts)), counts + 1)
+    loss_row = np.cumsum(counts + 1) - 1
+    feature = np.ones(len(mu))
+    feature[loss_row] = 0.0
+    A0 = (mu * nu, -(1.0 + mu * mu), nu)
+    A1 = (1.0 + nu * nu, -mu * nu, -mu)
+    return dict(mu=mu, nu=nu, mu_dot=mu_dot, nu_dot=nu_dot, sig=sig, A0=A0, A1=A1,
+                counts=counts, starts=loss_row - counts, frame_of=frame_of, loss_row=loss_row,
+                feature=feature)
+
+
+def stacked_rows(s_, R, whiten, kernel, k, w, t, B, want_h):
+    """:func:`_frame_error`'s rows of Eq. 38 for every row of :func:`stacked_features`.
+
+    ``foe_residual`` written out per component over every row at once: a few dozen
+    whole-array operations instead of a few dozen per frame.
+
+    Parameters
+    ----------
+    s_ : dict
+        :func:`stacked_features`.
+    R : array, shape (3, 3)
+        R_body_paper.
+    whiten, kernel, k
+        As :func:`rates_foe_frame_factor`.
+    w : 3 arrays (M,) or floats
+        Each row's rates in paper camera axes (``R^T omega``), rad/s.
+    t : 3 arrays (M,) or floats
+        Each row's translation direction (paper camera axes).
+    B : 6 arrays (M,) or floats
+        Each row's ``Unit3`` basis (3, 2), row-major.
+    want_h : bool
+
+    Returns
+    -------
+    rows : array, shape (M,)
+    row_w, row_t : arrays, shape (M, 3) and (M, 2), or None
+        The rows' Jacobians with respect to the body rates and the ``Unit3`` tangent.
+    """
+    mu, nu, A0, A1, f = s_["mu"], s_["nu"], s_["A0"], s_["A1"], s_["frame_of"]
+    w0, w1, w2 = w
+    t0, t1, t2 = t
+    a = s_["mu_dot"] - (A0[0] * w0 + A0[1] * w1 + A0[2] * w2)
+    b = s_["nu_dot"] - (A1[0] * w0 + A1[1] * w1 + A1[2] * w2)
+    g1 = mu * t2 - t0
+    g2 = nu * t2 - t1
+    e = a * g2 - b * g1
+    if whiten:  # as foe_residual(whiten=True)
+        inv_s = 1.0 / np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-300)
+        e = e * inv_s
+    # as _frame_error: rows sqrt(w) e / sigma, then each frame's loss row
+    r = e / s_["sig"]
+    wts = robust_weights(r, kernel, k)
+    scale = np.sqrt(wts) / s_["sig"] * s_["feature"]  # zero on the loss rows
+    excess = np.bincount(f, weights=(2.0 * robust_loss(r, kernel, k) - wts * r * r)
+                         * s_["feature"], minlength=len(s_["counts"]))
+    rows = e * scale
+    rows[s_["loss_row"]] = np.sqrt(np.maximum(excess, 0.0))
+    if not want_h:
+        return rows, None, None
+    de_dw = [A1[j] * g1 - A0[j] * g2 for j in range(3)]
+    de_dt = [b, -a, a * nu - b * mu]
+    if whiten:
+        ds_dt = (-g1 * inv_s, -g2 * inv_s, (g1 * mu + g2 * nu) * inv_s)
+        de_dw = [x * inv_s for x in de_dw]
+        de_dt = [(x - e * d) * inv_s for x, d in zip(de_dt, ds_dt)]
+    de_dw = [x * scale for x in de_dw]
+    # to body axes, written out: a (M, 3) @ (3, 3) product is BLAS-threaded
+    row_w = np.column_stack([R[i, 0] * de_dw[0] + R[i, 1] * de_dw[1] + R[i, 2] * de_dw[2]
+                             for i in range(3)])
+    de_dt = [x * scale for x in de_dt]
+    row_t = np.column_stack([de_dt[0] * B[0] + de_dt[1] * B[2] + de_dt[2] * B[4],
+                             de_dt[0] * B[1] + de_dt[1] * B[3] + de_dt[2] * B[5]])
+    return rows, row_w, row_t
 
 
 class _Keys:

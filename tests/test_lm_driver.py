@@ -100,3 +100,47 @@ def test_dense_marginals_match_gtsam_and_refuse_a_singular_graph():
     free.insert(X(1), np.zeros(3))
     np.testing.assert_allclose(DenseMarginals(linear, free).marginalCovariance(X(0)),
                                theirs.marginalCovariance(X(0)), rtol=1e-9)
+
+
+def test_frame_solved_alone_in_numpy_matches_the_gtsam_graph():
+    """initial.refined_guess (dense_levenberg_marquardt in numpy) == levenberg_marquardt on
+    its GTSAM graph (the frame's factor and the rate prior), outliers and all."""
+    from types import SimpleNamespace
+
+    from gtsam.symbol_shorthand import T, W
+
+    from vgraph.factors import flow_model as fm
+    from vgraph.factors import frames
+    from vgraph.factors import gtsam_factors as gf
+    from vgraph.graph import initial
+
+    rng = np.random.default_rng(7)
+    R_bp = frames.body_from_paper(frames.R_BODY_CAMERA_NOSE)
+    n = 150
+    mu, nu = rng.uniform(-0.4, 0.4, n), rng.uniform(-0.5, 0.5, n)
+    omega = np.array([0.2, -0.1, 0.05])
+    d_body = frames.velocity_direction_from_wind_angles(0.08, -0.03)
+    mu_dot, nu_dot = fm.optical_flow(mu, nu, R_bp.T @ omega, R_bp.T @ (60 * d_body),
+                                     rng.uniform(30, 400, n))
+    mu_dot = mu_dot + rng.normal(scale=0.003, size=n) + np.where(np.arange(n) < 8, 0.2, 0.0)
+    nu_dot = nu_dot + rng.normal(scale=0.003, size=n)
+    flow = type("Flow", (), {"__len__": lambda self: n, "mu": mu, "nu": nu,
+                             "mu_dot": mu_dot, "nu_dot": nu_dot})()
+    frame = SimpleNamespace(flow=flow, R_body_paper=R_bp)
+    params = GraphParameters()
+    omega0 = omega + np.array([0.05, -0.04, 0.03])
+    t0 = R_bp.T @ frames.velocity_direction_from_wind_angles(0.2, 0.05)
+    ours_w, ours_t = initial.refined_guess(frame, 0.003, params, omega0, t0)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    graph.add(gf.rates_foe_frame_factor(W(0), T(0), mu, nu, mu_dot, nu_dot, R_bp, 0.003,
+                                        params.robust_kernel, params.robust_threshold))
+    graph.add(gtsam.PriorFactorVector(W(0), omega0, gtsam.noiseModel.Isotropic.Sigma(
+        3, params.initial_rate_sigma)))
+    values.insert(W(0), omega0)
+    values.insert(T(0), gtsam.Unit3(t0))
+    result = levenberg_marquardt(graph, values, params)
+    theirs_t = result.atUnit3(T(0)).point3()
+    np.testing.assert_allclose(ours_w, result.atVector(W(0)), atol=1e-10)
+    np.testing.assert_allclose(ours_t, theirs_t if ours_t @ theirs_t > 0 else -theirs_t,
+                               atol=1e-10)
+    assert np.linalg.norm(ours_w - omega) < 0.01  # and it did solve the frame

@@ -76,20 +76,22 @@ def refined_guess(frame, sigma_flow, params, omega0, t0):
     overhead on a five-dimensional system.
     """
     f, R = frame.flow, frame.R_body_paper
-    meas = (f.mu, f.nu, f.mu_dot, f.nu_dot)
+    rows_of = gf.stacked_features([(f.mu, f.nu, f.mu_dot, f.nu_dot)], [np.full(len(f), sigma_flow)])
     omega0 = np.asarray(omega0, float)
     prior_sigma = float(params.initial_rate_sigma)
     kernel, k = params.robust_kernel, params.robust_threshold
+    prior_J = np.hstack([np.eye(3) / prior_sigma, np.zeros((3, 2))])
 
     def rows(x, want_h):
         omega, unit = x
-        e, J_w, J_t = gf._rates_foe_residual(meas, R, True, omega, unit, want_h)
-        r, J = gf.robust_rows(e, None if not want_h else (J_w, J_t), sigma_flow, kernel, k)
+        Hd = np.zeros((3, 2), order="F")
+        t = unit.point3(Hd)
+        r, J_w, J_t = gf.stacked_rows(rows_of, R, True, kernel, k, R.T @ omega, t,
+                                      Hd.reshape(6), want_h)
         r = np.concatenate([r, (omega - omega0) / prior_sigma])
         if not want_h:
             return r, None
-        J = np.vstack([np.hstack(J), np.hstack([np.eye(3) / prior_sigma, np.zeros((3, 2))])])
-        return r, J
+        return r, np.vstack([np.hstack([J_w, J_t]), prior_J])
 
     def retract(x, delta):
         return x[0] + delta[:3], x[1].retract(delta[3:])
