@@ -51,6 +51,9 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
     dims = values.dim() if free_dims is None else min(int(free_dims), values.dim())
     absolute_tol = LM_COST_DECREASE_PER_DIM * float(dims)
     key_dims = _dims(values)
+    # the damping factors' constant parts, once per dimension
+    parts = {dim: (np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
+             for dim in {d for _, d in key_dims}}
     error = graph.error(values)
     lam = LM_LAMBDA_INITIAL
     for _ in range(int(params.max_iterations)):
@@ -58,9 +61,10 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
         while True:
             damped = linear.clone()
             root = np.sqrt(lam)
+            scaled = {dim: root * eye for dim, (eye, _, _) in parts.items()}
             for key, dim in key_dims:
-                damped.add(gtsam.JacobianFactor(key, root * np.eye(dim), np.zeros(dim),
-                                                gtsam.noiseModel.Unit.Create(dim)))
+                _, zero, unit = parts[dim]
+                damped.add(gtsam.JacobianFactor(key, scaled[dim], zero, unit))
             try:
                 delta = damped.optimize()
             except RuntimeError:  # indefinite: damp harder
