@@ -104,3 +104,37 @@ def test_attitude_chain_composes_the_third_order_increments():
         theta, _, _ = track_factors.rotation_increment(w[k], w[k + 1], t[k + 1] - t[k])
         np.testing.assert_allclose(R[k].T @ R[k + 1], gtsam.Rot3.Expmap(theta).matrix(),
                                    atol=1e-14)
+
+
+def test_chords_solved_together_match_each_solved_alone():
+    """measure_chords (the pairs' solves vectorised) == measure_chord pair by pair, and
+    chords_residuals == chord_residuals chord by chord, on a noisy log with uneven track
+    counts (frames without common tracks give None)."""
+    from vgraph.graph.chords import (chord_residuals, chords_residuals, measure_chord,
+                                     measure_chords)
+    from vgraph.graph.prepare import prepare_log
+
+    log = make_synthetic_log(n_frames=41, n_points=120, noise_px=0.5, seed=4)
+    prepared = prepare_log(log_flows(log), log.camera, GraphParameters())
+    frames, R = prepared.frames, prepared.R_body_paper
+    omegas = np.array([log.omega_body(t) for t in log.frame_t_s])
+    rng = np.random.default_rng(0)
+    omegas = omegas + rng.normal(scale=0.01, size=omegas.shape)  # rates a little off
+    pairs = [(i, i + lag) for lag in (5, 20) for i in range(0, 41 - lag, 3)]
+    args = (2e-4, "huber", 2.0)
+    together = measure_chords(frames, R, [omegas[i:j + 1] for i, j in pairs], pairs, *args,
+                              [None] * len(pairs))
+    assert sum(c is not None for c in together) >= len(pairs) // 2
+    for (i, j), chord in zip(pairs, together):
+        alone = measure_chord(frames, R, omegas[i:j + 1], i, j, *args)
+        assert (chord is None) == (alone is None)
+        if alone is not None:
+            for name in ("c", "cov", "Q", "cov_Q", "M"):
+                np.testing.assert_allclose(getattr(chord, name), getattr(alone, name),
+                                           rtol=1e-6, atol=1e-12)
+    chords = [c for c in together if c is not None]
+    flows = prepared.flows
+    for chord, (ids, z) in zip(chords, chords_residuals(chords, flows)):
+        ids_1, z_1 = chord_residuals(chord, flows[chord.i], flows[chord.j])
+        np.testing.assert_array_equal(ids, ids_1)
+        np.testing.assert_allclose(z, z_1, rtol=1e-9, atol=1e-12)

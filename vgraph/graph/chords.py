@@ -386,6 +386,37 @@ def chord_residuals(chord, flow_i, flow_j):
     return ids, e / sig
 
 
+def chords_residuals(chords, flows):
+    """:func:`chord_residuals` of many chords (each against ``flows[chord.i]`` and
+    ``flows[chord.j]``), their arithmetic in one vectorised pass: a list of ``(track_id, z)``,
+    one per chord, equal to :func:`chord_residuals`'s."""
+    chords = list(chords)
+    pieces = [np.intersect1d(flows[c.i].track_id, flows[c.j].track_id, return_indices=True)
+              for c in chords]
+    counts = np.array([len(ids) for ids, _, _ in pieces], dtype=int)
+    if counts.sum() == 0:
+        return [(ids, np.zeros(0)) for ids, _, _ in pieces]
+    m_i = np.concatenate([_unit_rays(flows[c.i], a) for c, (_, a, _) in zip(chords, pieces)])
+    m_j = np.concatenate([_unit_rays(flows[c.j], b) for c, (_, _, b) in zip(chords, pieces)])
+    of = np.repeat(np.arange(len(chords)), counts)
+    Q = np.array([c.Q for c in chords])[of]
+    cvec = np.array([c.c for c in chords])[of]
+    sb = np.array([c.sigma_bearing for c in chords])[of]
+    # coplanarity_residual and coplanarity_sigma with R_i = I, p_i = 0, R_j = Q, p_j = c
+    b_j = np.einsum("tij,tj->ti", Q, m_j)
+    n = _rows_cross(cvec, m_i)
+    n_len = np.maximum(np.sqrt(np.einsum("ti,ti->t", n, n)), 1e-300)
+    n_hat = n / n_len[:, None]
+    e = np.einsum("ti,ti->t", b_j, n_hat)
+    d_i = _rows_cross((b_j - e[:, None] * n_hat) / n_len[:, None], cvec)
+    d_i -= np.einsum("ti,ti->t", d_i, m_i)[:, None] * m_i
+    d_j = n_hat - np.einsum("ti,ti->t", n_hat, b_j)[:, None] * b_j
+    sig = np.maximum(sb * np.sqrt(np.einsum("ti,ti->t", d_i, d_i)
+                                  + np.einsum("ti,ti->t", d_j, d_j)), 1e-3 * sb)
+    z = np.split(e / sig, np.cumsum(counts)[:-1])
+    return [(ids, zc) for (ids, _, _), zc in zip(pieces, z)]
+
+
 def _chord_error(chord, this, values, H):
     keys = this.keys()
     ab = np.array([values.atVector(key) for key in keys])  # (n, 2)

@@ -15,7 +15,7 @@ import numpy as np
 
 from vgraph.factors.foe_residual import foe_residual
 
-from .chords import chord_residuals
+from .chords import chord_residuals, chords_residuals
 from .noise import robust_sigma
 from .prepare import prepare_frame
 
@@ -154,11 +154,16 @@ def inconsistent_tracks(log, rates, chords=()):
         z_all = [z for _, z in frames]
         scale = max(1.0, robust_sigma(z_all, sum(len(z) for z in z_all)))
         ids_t, factor = truncation_factors(log.flows, log.sigma_flow)
-        for ids, z in frames:
-            at = np.searchsorted(ids_t, ids)
-            flow_ledger.add(ids, z / scale * factor[np.minimum(at, len(factor) - 1)])
-    for chord in chords:
-        chord_ledger.add_chord(chord, log.flows)
+        # every frame's residuals in one add (np.add.at sums them in the same order)
+        ids = np.concatenate([ids for ids, _ in frames])
+        at = np.minimum(np.searchsorted(ids_t, ids), len(factor) - 1)
+        flow_ledger.add(ids, np.concatenate(z_all) / scale * factor[at])
+    # as TrackLedger.add_chord per chord, the chords' residuals computed together
+    pieces = [(ids, z / max(1.0, robust_sigma([z], len(z))))
+              for ids, z in chords_residuals(chords, log.flows) if len(z)]
+    if pieces:
+        chord_ledger.add(np.concatenate([ids for ids, _ in pieces]),
+                         np.concatenate([z for _, z in pieces]))
     return flow_ledger.inconsistent() | chord_ledger.inconsistent()
 
 
