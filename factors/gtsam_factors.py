@@ -179,15 +179,41 @@ def _frame_error(residual_fn, sigma, kernel, k, this, values, H):
     per-feature robust factors and converges to the same point."""
     want_h = H is not None
     e, jacobians = residual_fn(values, this.keys(), want_h)
+    rows, jacobians = robust_rows(e, jacobians if want_h else None, sigma, kernel, k)
+    if want_h:
+        for i, J in enumerate(jacobians):  # one per key
+            H[i] = np.asfortranarray(J)
+    return rows
+
+
+def robust_rows(e, jacobians, sigma, kernel, k):
+    """The rows of :func:`_frame_error`: ``sqrt(w_i) e_i / sigma_i`` and the constant loss row.
+
+    Parameters
+    ----------
+    e : array, shape (N,)
+        Residuals, in the units of ``sigma``.
+    jacobians : sequence of arrays, shape (N, d_j), or None
+        ``d e / d x_j`` per key.
+    sigma : float or array, shape (N,)
+    kernel, k
+        As :func:`robust_weights`.
+
+    Returns
+    -------
+    rows : array, shape (N + 1,)
+        Half their squared norm is the kernels' total loss ``sum rho(e_i / sigma_i)``.
+    jacobians : list of arrays, shape (N + 1, d_j), or None
+        The rows' Jacobians as ``noiseModel.Robust`` linearises (the loss row's is zero).
+    """
     r = e / sigma
     w = robust_weights(r, kernel, k)
     s = np.sqrt(w) / sigma
     excess = np.sum(2.0 * robust_loss(r, kernel, k) - w * r * r)
-    if want_h:
-        for i, J in enumerate(jacobians):  # one per key
-            J = J * s[:, None]
-            H[i] = np.asfortranarray(np.vstack([J, np.zeros((1, J.shape[1]))]))
-    return np.concatenate([e * s, [np.sqrt(max(excess, 0.0))]])
+    rows = np.concatenate([e * s, [np.sqrt(max(excess, 0.0))]])
+    if jacobians is None:
+        return rows, None
+    return rows, [np.vstack([J * s[:, None], np.zeros((1, J.shape[1]))]) for J in jacobians]
 
 
 def _frame_factor(keys, residual_fn, arrays, R_body_paper, whiten, sigma, kernel, k):
@@ -441,3 +467,204 @@ def direction_between_factor(key1, key2, sigma):
     """
     return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(2, float(sigma)), [key1, key2],
                               _direction_between_error)
+
+
+# --------------------------------------------------------------------------- many frames at once
+
+class StackedRatesFoe:
+    """Many frames' :func:`rates_foe_frame_factor` s, evaluated together in one numpy pass.
+
+    Each frame's factor is an ordinary ``CustomFactor`` over its own two keys, with the same
+    residual rows, Jacobians and error as :func:`rates_foe_frame_factor` gives it. Its callback
+    looks up the frame's rows in a cache: when the frame's values differ from the cached ones,
+    the rows of *every* frame are computed again in one vectorised pass over all their
+    features from the ``Values`` GTSAM handed it (a batch linearisation hands every factor the
+    same ``Values``, so the first callback computes and the other frames' read). Per frame this
+    costs a cache lookup instead of some thirty small numpy calls, whose per-call overhead
+    dominates at a few hundred features. A frame whose keys a ``Values`` lacks is computed
+    alone, as :func:`rates_foe_frame_factor` computes it.
+
+    Meant for a batch solve (every factor linearised at one ``Values``): an incremental solver
+    relinearising a few factors at a time would recompute every frame for each.
+
+    Parameters
+    ----------
+    R_body_paper : array, shape (3, 3)
+        Paper camera axes in body axes (the same for every frame).
+    kernel : {"huber", "cauchy"} or None
+    k : float
+        Kernel threshold, in sigmas.
+    whiten : bool
+    """
+
+    def __init__(self, R_body_paper, kernel=None, k=1.345, whiten=True):
+        self.R = _check_rotation(R_body_paper)
+        robust_weights(np.zeros(1), kernel, k)  # validates the kernel name early
+        self.kernel, self.k, self.whiten = kernel, float(k), bool(whiten)
+        self._frames = []  # (key_rates, key_direction, meas, sigma)
+        self._stacked = None  # the features of every frame, concatenated (built on first use)
+        self._state = None  # per frame: the bytes of the (omega, t) the cached rows are at
+        self._rows = None  # cached residual rows, Jacobians and the loss row, per frame
+
+    def factor(self, key_rates, key_direction, mu, nu, mu_dot, nu_dot, sigma):
+        """One frame's factor (arguments as :func:`rates_foe_frame_factor`); a ``CustomFactor``
+        with an (N+1)-dimensional unit noise model."""
+        meas = tuple(_feature_arrays(mu, nu, mu_dot, nu_dot))
+        n = meas[0].size
+        sig = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(sig) & (sig > 0)):
+            raise ValueError("sigma must be positive and finite")
+        index = len(self._frames)
+        self._frames.append((key_rates, key_direction, meas, sig))
+        self._stacked = self._state = self._rows = None
+        return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(n + 1), [key_rates, key_direction],
+                                  partial(self._error, index))
+
+    def _build(self):
+        self._stacked = stacked_features([f[2] for f in self._frames],
+                                         [f[3] for f in self._frames])
+
+    def _error(self, index, this, values, H):
+        key_w, key_t = self._frames[index][0], self._frames[index][1]
+        # the frame's values, bytes for bytes (cheaper than comparing arrays)
+        state = values.atVector(key_w).tobytes() + values.atUnit3(key_t).point3().tobytes()
+        if self._state is None or self._state[index] != state:
+            if not self._compute_all(values):
+                return self._alone(index, values, H)
+        e, J_w, J_t = self._rows
+        a = self._stacked["starts"][index]
+        b = a + self._stacked["counts"][index] + 1
+        if H is not None:
+            H[0] = np.asfortranarray(J_w[a:b])
+            H[1] = np.asfortranarray(J_t[a:b])
+        return e[a:b].copy()
+
+    def _alone(self, index, values, H):
+        """Frame ``index`` computed by itself (its keys' values, not the stacked pass)."""
+        key_w, key_t, meas, sig = self._frames[index]
+        fn = partial(_rates_foe_frame_residual, meas, self.R, self.whiten)
+        return _frame_error(fn, sig, self.kernel, self.k, _Keys((key_w, key_t)), values, H)
+
+    def _compute_all(self, values):
+        """Every frame's rows at ``values`` into the cache; False if a key is missing."""
+        if self._stacked is None:
+            self._build()
+        K = len(self._frames)
+        state = np.empty((K, 6))
+        basis = np.empty((K, 3, 2))
+        try:
+            for m, (key_w, key_t, _, _) in enumerate(self._frames):
+                state[m, :3] = values.atVector(key_w)
+                Hd = np.zeros((3, 2), order="F")
+                state[m, 3:] = values.atUnit3(key_t).point3(Hd)
+                basis[m] = Hd
+        except RuntimeError:  # a key not in these values (a solver holding a subset)
+            return False
+        s_ = self._stacked
+        f = s_["frame_of"]
+        w = (state[:, :3] @ self.R)[f].T  # R^T omega, paper camera axes, per row
+        B = basis.reshape(K, 6)[f].T  # each row's Unit3 basis, (3, 2) row-major
+        rows, row_w, row_t = stacked_rows(s_, self.R, self.whiten, self.kernel, self.k, w,
+                                          state[f, 3:].T, B, True)
+        self._rows = (rows, row_w, row_t)
+        self._state = [row[:3].tobytes() + row[3:].tobytes() for row in state]
+        return True
+
+
+def stacked_features(meas, sigma):
+    """The per-row constants of :func:`stacked_rows` for frames ``meas`` (each ``(mu, nu,
+    mu_dot, nu_dot)``, arrays (N_m,)) with residual sigmas ``sigma`` (each (N_m,)).
+
+    The frames' features are concatenated, each frame's followed by one row for its loss row
+    (so that a frame's rows are one slice), with the rotational flow matrix's entries (``mu_R =
+    A0 . omega``, ``nu_R = A1 . omega``), each row's frame and the loss rows' places.
+    """
+    counts = np.array([m[0].size for m in meas])
+    pad = np.zeros(1)
+    mu, nu, mu_dot, nu_dot = (np.concatenate([x for m in meas for x in (m[i], pad)])
+                              for i in range(4))
+    sig = np.concatenate([x for sg in sigma for x in (sg, np.ones(1))])
+    frame_of = np.repeat(np.arange(len(counts)), counts + 1)
+    loss_row = np.cumsum(counts + 1) - 1
+    feature = np.ones(len(mu))
+    feature[loss_row] = 0.0
+    A0 = (mu * nu, -(1.0 + mu * mu), nu)
+    A1 = (1.0 + nu * nu, -mu * nu, -mu)
+    return dict(mu=mu, nu=nu, mu_dot=mu_dot, nu_dot=nu_dot, sig=sig, A0=A0, A1=A1,
+                counts=counts, starts=loss_row - counts, frame_of=frame_of, loss_row=loss_row,
+                feature=feature)
+
+
+def stacked_rows(s_, R, whiten, kernel, k, w, t, B, want_h):
+    """:func:`_frame_error`'s rows of Eq. 38 for every row of :func:`stacked_features`.
+
+    ``foe_residual`` written out per component over every row at once: a few dozen
+    whole-array operations instead of a few dozen per frame.
+
+    Parameters
+    ----------
+    s_ : dict
+        :func:`stacked_features`.
+    R : array, shape (3, 3)
+        R_body_paper.
+    whiten, kernel, k
+        As :func:`rates_foe_frame_factor`.
+    w : 3 arrays (M,) or floats
+        Each row's rates in paper camera axes (``R^T omega``), rad/s.
+    t : 3 arrays (M,) or floats
+        Each row's translation direction (paper camera axes).
+    B : 6 arrays (M,) or floats
+        Each row's ``Unit3`` basis (3, 2), row-major.
+    want_h : bool
+
+    Returns
+    -------
+    rows : array, shape (M,)
+    row_w, row_t : arrays, shape (M, 3) and (M, 2), or None
+        The rows' Jacobians with respect to the body rates and the ``Unit3`` tangent.
+    """
+    mu, nu, A0, A1, f = s_["mu"], s_["nu"], s_["A0"], s_["A1"], s_["frame_of"]
+    w0, w1, w2 = w
+    t0, t1, t2 = t
+    a = s_["mu_dot"] - (A0[0] * w0 + A0[1] * w1 + A0[2] * w2)
+    b = s_["nu_dot"] - (A1[0] * w0 + A1[1] * w1 + A1[2] * w2)
+    g1 = mu * t2 - t0
+    g2 = nu * t2 - t1
+    e = a * g2 - b * g1
+    if whiten:  # as foe_residual(whiten=True)
+        inv_s = 1.0 / np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-300)
+        e = e * inv_s
+    # as _frame_error: rows sqrt(w) e / sigma, then each frame's loss row
+    r = e / s_["sig"]
+    wts = robust_weights(r, kernel, k)
+    scale = np.sqrt(wts) / s_["sig"] * s_["feature"]  # zero on the loss rows
+    excess = np.bincount(f, weights=(2.0 * robust_loss(r, kernel, k) - wts * r * r)
+                         * s_["feature"], minlength=len(s_["counts"]))
+    rows = e * scale
+    rows[s_["loss_row"]] = np.sqrt(np.maximum(excess, 0.0))
+    if not want_h:
+        return rows, None, None
+    de_dw = [A1[j] * g1 - A0[j] * g2 for j in range(3)]
+    de_dt = [b, -a, a * nu - b * mu]
+    if whiten:
+        ds_dt = (-g1 * inv_s, -g2 * inv_s, (g1 * mu + g2 * nu) * inv_s)
+        de_dw = [x * inv_s for x in de_dw]
+        de_dt = [(x - e * d) * inv_s for x, d in zip(de_dt, ds_dt)]
+    de_dw = [x * scale for x in de_dw]
+    # to body axes, written out: a (M, 3) @ (3, 3) product is BLAS-threaded
+    row_w = np.column_stack([R[i, 0] * de_dw[0] + R[i, 1] * de_dw[1] + R[i, 2] * de_dw[2]
+                             for i in range(3)])
+    de_dt = [x * scale for x in de_dt]
+    row_t = np.column_stack([de_dt[0] * B[0] + de_dt[1] * B[2] + de_dt[2] * B[4],
+                             de_dt[0] * B[1] + de_dt[1] * B[3] + de_dt[2] * B[5]])
+    return rows, row_w, row_t
+
+
+class _Keys:
+    """Stands in for a factor's ``this`` where only ``keys()`` is asked."""
+
+    def __init__(self, keys):
+        self._keys = list(keys)
+
+    def keys(self):
+        return self._keys

@@ -51,6 +51,9 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
     dims = values.dim() if free_dims is None else min(int(free_dims), values.dim())
     absolute_tol = LM_COST_DECREASE_PER_DIM * float(dims)
     key_dims = _dims(values)
+    # the damping factors' constant parts, once per dimension
+    parts = {dim: (np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
+             for dim in {d for _, d in key_dims}}
     error = graph.error(values)
     lam = LM_LAMBDA_INITIAL
     for _ in range(int(params.max_iterations)):
@@ -58,9 +61,10 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
         while True:
             damped = linear.clone()
             root = np.sqrt(lam)
+            scaled = {dim: root * eye for dim, (eye, _, _) in parts.items()}
             for key, dim in key_dims:
-                damped.add(gtsam.JacobianFactor(key, root * np.eye(dim), np.zeros(dim),
-                                                gtsam.noiseModel.Unit.Create(dim)))
+                _, zero, unit = parts[dim]
+                damped.add(gtsam.JacobianFactor(key, scaled[dim], zero, unit))
             try:
                 delta = damped.optimize()
             except RuntimeError:  # indefinite: damp harder
@@ -80,6 +84,62 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
         if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
             break
     return values
+
+
+def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
+    """:func:`levenberg_marquardt`'s schedule and stopping rule on a small problem in numpy.
+
+    For a frame solved alone (five unknowns): GTSAM's elimination of a five-dimensional system
+    costs less than the Python around it, so the normal equations are solved here.
+
+    Parameters
+    ----------
+    rows_fn : callable
+        ``rows_fn(x, want_jacobian) -> (r, J)``: whitened residual rows (cost ``r.r / 2``) and,
+        if asked, their Jacobian in the tangent space, shape (len(r), dim) (else None).
+    x0
+        Starting point, any object ``retract`` and ``rows_fn`` understand.
+    retract : callable
+        ``retract(x, delta) -> x'``, ``delta`` shape (dim,).
+    dim : int
+        Tangent dimension.
+    max_iterations : int
+
+    Returns
+    -------
+    The last point accepted (``x0`` if no step lowers the cost).
+    """
+    absolute_tol = LM_COST_DECREASE_PER_DIM * float(dim)
+    x = x0
+    r, J = rows_fn(x, True)
+    error = 0.5 * float(r @ r)
+    lam = LM_LAMBDA_INITIAL
+    eye = np.eye(dim)
+    for _ in range(int(max_iterations)):
+        JtJ, g = J.T @ J, J.T @ r
+        while True:
+            try:
+                delta = -np.linalg.solve(JtJ + lam * eye, g)
+            except np.linalg.LinAlgError:  # indefinite: damp harder
+                delta = None
+            if delta is not None and np.all(np.isfinite(delta)):
+                candidate = retract(x, delta)
+                new_r, _ = rows_fn(candidate, False)
+                new_error = 0.5 * float(new_r @ new_r)
+                model = r + J @ delta
+                predicted = error - 0.5 * float(model @ model)
+                if predicted > 0 and (error - new_error) / predicted > LM_MIN_MODEL_FIDELITY:
+                    lam = lam / LM_LAMBDA_FACTOR
+                    break
+            lam *= LM_LAMBDA_FACTOR
+            if lam > LM_LAMBDA_MAX:
+                return x  # no step lowers the cost: at the minimum
+        decrease = error - new_error
+        x, error = candidate, new_error
+        if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
+            break
+        r, J = rows_fn(x, True)
+    return x
 
 
 def covariance(cov_fn, key, n):
@@ -127,14 +187,57 @@ class BatchBackend:
 
     def marginal(self, key, n):
         if self._marginals is None:
+            # the linear graph from Python's values: no copy per callback (as in LM)
+            estimate = self.estimate()
+            linear = self.graph.linearize(estimate)
             try:
-                # the linear graph from Python's values: no copy per callback (as in LM)
-                estimate = self.estimate()
-                self._marginals = gtsam.Marginals(self.graph.linearize(estimate), estimate)
+                self._marginals = (DenseMarginals(linear, estimate)
+                                   if estimate.dim() <= DENSE_MARGINALS_MAX_DIM
+                                   else gtsam.Marginals(linear, estimate))
             except RuntimeError:
                 self._marginals = False  # singular: every covariance NaN
         return covariance(self._marginals.marginalCovariance if self._marginals else None,
                           key, n)
+
+
+#: Up to this many dimensions a batch backend's marginals come from one dense inverse of the
+#: information matrix (:class:`DenseMarginals`), above it from ``gtsam.Marginals`` key by key.
+#: A dense inverse costs n^3 / 3 flops and 8 n^2 bytes (0.1 s and 32 MB at 2,000), against
+#: ~3 ms per key for GTSAM where the chords' factors span 46 frames (their cliques are wide).
+DENSE_MARGINALS_MAX_DIM = 2000
+
+
+class DenseMarginals:
+    """Every key's marginal covariance from one dense inverse of a linear graph's information
+    matrix, ``marginalCovariance(key)`` as ``gtsam.Marginals`` gives it (raising
+    ``RuntimeError`` where the information is not positive definite)."""
+
+    def __init__(self, linear, values):
+        ordering, self._slices, at = gtsam.Ordering(), {}, 0
+        for key, dim in _dims(values):
+            ordering.push_back(key)
+            self._slices[key] = slice(at, at + dim)
+            at += dim
+        info, _ = linear.hessian(ordering)
+        if info.shape != (at, at):  # a key no factor touches: GTSAM's marginals skip it
+            self._gtsam = gtsam.Marginals(linear, values)
+            return
+        self._gtsam = None
+        try:
+            L = np.linalg.cholesky(0.5 * (info + info.T))
+            # info^-1 = L^-T L^-1: a key's block from its columns of L^-1 (lower triangular)
+            self._L_inv = np.linalg.inv(L)
+        except np.linalg.LinAlgError:
+            self._L_inv = None
+
+    def marginalCovariance(self, key):
+        if self._gtsam is not None:
+            return self._gtsam.marginalCovariance(key)
+        if self._L_inv is None:
+            raise RuntimeError("information matrix not positive definite")
+        s = self._slices[key]
+        cols = self._L_inv[s.start:, s]
+        return cols.T @ cols
 
 
 class ISAM2Backend:

@@ -21,7 +21,7 @@ from vgraph.results import FrameEstimate, Status
 
 from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
 from .attitude import relative_rotation_factor, unexplained_frames
-from .chords import chord_factor, measure_chord
+from .chords import chord_factor, measure_chord, measure_chords
 from .consistency import frame_disagreement, largest, widened
 from .noise import CausalFlowNoise
 from .parameters import (NOISE_WARMUP_S, SCREENING_PASSES, SCREENING_SETTLED,
@@ -83,7 +83,8 @@ class TwoStageRun:
 
     def __init__(self, log, rate_backend, angle_backend, warm=None, keep=None, rotations=None):
         self.log = log
-        self.rates = RateStage(log, warm, keep, rotations)
+        self.rates = RateStage(log, warm, keep, rotations,
+                               stacked=not rate_backend.incremental)
         self.angles = WindAngleStage(log)
         self.rate_backend, self.angle_backend = rate_backend, angle_backend
         #: Chords measured so far, by the pair's last frame.
@@ -100,12 +101,13 @@ class TwoStageRun:
             t_k = est.atUnit3(T(k)).point3() if frame.ok else self.rates.previous[1]
             self.rates.update_previous(est.atVector(W(k)), t_k)
 
-    def rates_of(self, k):
+    def rates_of(self, k, marginal=True):
         """(omega_body, t_cam or None without features, rate covariance 3x3) of frame ``k``,
-        from the rate backend's current estimate."""
+        from the rate backend's current estimate; the covariance None unless ``marginal``."""
         est = self.rate_backend.estimate()
         t_cam = est.atUnit3(T(k)).point3() if self.log.frames[k].ok else None
-        return est.atVector(W(k)), t_cam, self.rate_backend.marginal(W(k), 3)
+        cov = self.rate_backend.marginal(W(k), 3) if marginal else None
+        return est.atVector(W(k)), t_cam, cov
 
     def add_angles(self, k, sigma_flow, omega_body, t_cam, rate_cov, extra=(), tracks=None):
         """Stage two: frame ``k``'s factors, given stage one's values, into the angle backend;
@@ -131,10 +133,26 @@ class TwoStageRun:
         return measure_chord(log.frames, log.R_body_paper, omegas, i, j, sigma_bearing,
                              p.robust_kernel, p.robust_threshold, t_mid)
 
-    def chord_factors(self, i, j, omegas, t_mid, sigma_flow):
+    def chords_between(self, lag, rates, sigma_flow):
+        """:meth:`chord_between` of every pair ``(j - lag, j)`` of the log, solved together
+        (:func:`~vgraph.graph.chords.measure_chords`), from stage one's ``rates`` (as
+        :meth:`rates_of` gives them): ``{j: Chord or None}``."""
+        log, p = self.log, self.log.params
+        sigma_bearing = sigma_flow * np.sqrt(2.0) * log.dt_s[0]  # rad: pixel noise / focal
+        omegas = np.array([r[0] for r in rates])
+        ends = range(lag, len(rates))
+        chords = measure_chords(log.frames, log.R_body_paper,
+                                [omegas[j - lag:j + 1] for j in ends],
+                                [(j - lag, j) for j in ends], sigma_bearing, p.robust_kernel,
+                                p.robust_threshold, [rates[(2 * j - lag) // 2][1] for j in ends])
+        return dict(zip(ends, chords))
+
+    def chord_factors(self, i, j, omegas, t_mid, sigma_flow, chord=False):
         """The chord factor of frames ``i`` and ``j`` (a list of at most one)
-        (:meth:`chord_between`). The frames it spans count as having wind-angle evidence."""
-        chord = self.chord_between(i, j, omegas, t_mid, sigma_flow)
+        (:meth:`chord_between`, unless ``chord``, already measured, is given). The frames it
+        spans count as having wind-angle evidence."""
+        if chord is False:
+            chord = self.chord_between(i, j, omegas, t_mid, sigma_flow)
         if chord is None:
             return []
         self.chords[j] = chord
@@ -144,12 +162,8 @@ class TwoStageRun:
     def screening_chords(self, rates, sigma_flow):
         """Chords over :data:`~vgraph.graph.screening.SCREENING_CHORD_LAG_S`, for the track
         screening alone: a track too short for the factors' chords still spans these."""
-        lag = self.screening_lag_frames()
-        omegas = np.array([r[0] for r in rates])
-        chords = (self.chord_between(j - lag, j, omegas[j - lag:j + 1],
-                                     rates[(2 * j - lag) // 2][1], sigma_flow)
-                  for j in range(lag, len(rates)))
-        return [c for c in chords if c is not None]
+        chords = self.chords_between(self.screening_lag_frames(), rates, sigma_flow)
+        return [c for c in chords.values() if c is not None]
 
     def chord_ending_at(self, k, sigma_flow):
         """The chord factors of the pair ending at frame ``k``, from the rate backend's current
@@ -185,10 +199,8 @@ class TwoStageRun:
         lag = self.chord_lag_frames()
         if lag == 0:
             return {}
-        omegas = np.array([r[0] for r in rates])
-        return {j: self.chord_factors(j - lag, j, omegas[j - lag:j + 1],
-                                      rates[(2 * j - lag) // 2][1], sigma_flow)
-                for j in range(lag, len(rates))}
+        return {j: self.chord_factors(j - lag, j, None, None, sigma_flow, chord)
+                for j, chord in self.chords_between(lag, rates, sigma_flow).items()}
 
     def rotation_factors(self):
         """``{j: [relative-rotation factor]}`` of the chords measured so far (each pair's
@@ -287,6 +299,8 @@ class GraphEstimator:
                                      warm=[(r[0], r[1]) for r in rates], keep=[True] * K,
                                      rotations=rotations, moving=1)
             chords = run.chords_ending(rates, sigma)
+        # the marginals of the last pass alone: the screening and the chords use the estimates
+        rates = [(w, t, run.rate_backend.marginal(W(k), 3)) for k, (w, t, _) in enumerate(rates)]
         for k in progress_steps(K, "wind angles", progress):
             run.add_angles(k, sigma, *rates[k], extra=chords.get(k, ()))
         return [run.report(k, rates[k][0], rates[k][2]) for k in range(K)]
@@ -297,6 +311,7 @@ class GraphEstimator:
         earlier pass left each frame, and which frames start there; ``rotations``: the
         chords' relative-rotation factors by later frame (:class:`vgraph.graph.rates.RateStage`);
         ``moving``: how many frames start away from their optimum (default: those not kept).
+        The rates' covariances are None (:meth:`TwoStageRun.rates_of` without marginals).
         """
         run = TwoStageRun(log, self.backend(), self.backend(), warm, keep, rotations)
         if moving is None and keep is not None:
@@ -306,7 +321,7 @@ class GraphEstimator:
             run.rate_backend.free_dims = 5 * max(1, moving)
         for k in progress_steps(len(log.frames), stage, progress):
             run.add_rates(k, log.sigma_flow)
-        return run, [run.rates_of(k) for k in range(len(log.frames))]
+        return run, [run.rates_of(k, marginal=False) for k in range(len(log.frames))]
 
 
 class SmootherEstimator(GraphEstimator):
