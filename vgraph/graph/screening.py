@@ -53,61 +53,6 @@ def chi2_quantile(dof, z=_Z_FALSE_ALARM):
     return h * (1.0 - c + z * np.sqrt(c)) ** 3
 
 
-#: The static point's model of a track's residuals: central differences share a position
-#: between flows two frames apart (lag-2 correlation -1/2), so ``T``'s variance is ``2 g n``
-#: with ``g = 1 + 2 (1/2)^2``.
-MODEL_CORRELATION_GAIN = 1.5
-#: Lags of the residuals' autocorrelation that :func:`null_calibration` measures.
-CALIBRATION_MAX_LAG = 15
-#: Tracks of at least this many residuals measure it; fewer such tracks: the model stands.
-CALIBRATION_MIN_LENGTH = 20
-CALIBRATION_MIN_TRACKS = 30
-
-
-def null_calibration(sequences, model_gain=MODEL_CORRELATION_GAIN):
-    """The static point's distribution of ``T`` as this log's good tracks show it.
-
-    A tracker's errors are not white: KLT on rendered frames gives whitened residuals
-    correlated 0.4 at lag 1 and 0.1-0.3 out to lag 10 along a track (a feature slides
-    sub-pixel as its patch changes), where the model has only the central differences' -1/2
-    at lag 2. Then ``T`` is wider than the model's distribution and good tracks fail the test
-    by the hundred (a quarter of the paper flight's tracks, half its frames `contaminated`).
-    Measured on the log itself: ``rho_k``, the median across tracks of each track's lag-``k``
-    autocorrelation (a median: bad tracks, a minority, do not set it), gives ``T``'s variance
-    ``2 g n`` with ``g = 1 + 2 sum_k rho_k^2``; the median track's ``T / n`` gives its mean.
-    Neither is taken below the model's, so a log that fits the model is tested as before.
-
-    Parameters
-    ----------
-    sequences : iterable of array, shape (n_i,)
-        Each track's normalised residuals in time order.
-    model_gain : float
-        The model's ``g``.
-
-    Returns
-    -------
-    scale : float
-        ``T``'s mean per residual, >= 1.
-    gain : float
-        ``g`` >= ``model_gain``; ``T / (scale g)`` is then about chi-square with ``n / g``
-        degrees of freedom.
-    """
-    long = [np.asarray(z, float) for z in sequences if len(z) >= CALIBRATION_MIN_LENGTH]
-    long = [z[np.isfinite(z)] for z in long]
-    long = [z for z in long if len(z) >= CALIBRATION_MIN_LENGTH and np.any(z != 0)]
-    if len(long) < CALIBRATION_MIN_TRACKS:
-        return 1.0, float(model_gain)
-    energy = [float(z @ z) for z in long]
-    rho = [np.median([float(z[:-k] @ z[k:]) / e for z, e in zip(long, energy)])
-           for k in range(1, CALIBRATION_MAX_LAG + 1)]
-    gain = max(float(model_gain), 1.0 + 2.0 * float(np.sum(np.square(rho))))
-    dof = np.median([len(z) for z in long]) / gain
-    median_ratio = (1.0 - 2.0 / (9.0 * dof)) ** 3     # median of chi^2(dof) / dof
-    scale = max(1.0, float(np.median([e / len(z) for z, e in zip(long, energy)]))
-                / median_ratio)
-    return scale, gain
-
-
 def whitened_residuals(f, R_body_paper, omega_body, t_cam, sigma_flow):
     """Normalised Eq. 38 residuals of a flow's features at (omega_body, t_cam), shape (N,).
 
@@ -160,12 +105,10 @@ class TrackLedger:
             # a chord solved wrong (its residuals all large) must not condemn its tracks
             self.add(ids, z / max(1.0, robust_sigma([z], len(z))))
 
-    def inconsistent(self, ids=None, calibration=(1.0, MODEL_CORRELATION_GAIN)):
+    def inconsistent(self, ids=None):
         """Set of track ids whose evidence is beyond a static point's (see the module notes).
 
         ``ids``: the tracks to test (array of int); default every track seen.
-        ``calibration``: ``(scale, gain)`` of the static point's ``T`` (:func:`null_calibration`;
-        default the model's).
         """
         if ids is None:
             ids = np.fromiter(self.slot.keys(), dtype=np.int64, count=len(self.slot))
@@ -177,8 +120,7 @@ class TrackLedger:
         if len(ids) == 0:
             return set()
         n = self.count[slots].astype(float)
-        scale, gain = calibration
-        bad = self.sum_sq[slots] / (scale * gain) > chi2_quantile(n / gain)
+        bad = self.sum_sq[slots] / 1.5 > chi2_quantile(2.0 * n / 3.0)
         return set(ids[bad].tolist())
 
 def inconsistent_tracks(log, rates, chords=()):
