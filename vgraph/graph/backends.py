@@ -32,6 +32,47 @@ def _dims(values):
     return [(key, len(zero.at(key))) for key in values.keys()]
 
 
+def damped_descent(x, error, linearize, try_step, max_iterations, absolute_tol):
+    """Levenberg-Marquardt's damping schedule (GTSAM's defaults), for both drivers below.
+
+    Parameters
+    ----------
+    x, error
+        The starting point and its cost.
+    linearize : callable
+        ``linearize(x) -> model``: what ``try_step`` needs of the problem at ``x``.
+    try_step : callable
+        ``try_step(x, error, model, lam) -> (candidate, new_error, predicted_decrease)``, or
+        None where the system damped by ``lam`` cannot be solved.
+    max_iterations : int
+    absolute_tol : float
+        A step gaining less than this (or :data:`LM_RELATIVE_ERROR_TOL` of the cost) is the
+        last.
+
+    Returns
+    -------
+    The last point accepted (``x`` if no step lowers the cost).
+    """
+    lam = LM_LAMBDA_INITIAL
+    for _ in range(int(max_iterations)):
+        model = linearize(x)
+        while True:
+            step = try_step(x, error, model, lam)
+            if step is not None:
+                candidate, new_error, predicted = step
+                if predicted > 0 and (error - new_error) / predicted > LM_MIN_MODEL_FIDELITY:
+                    lam = lam / LM_LAMBDA_FACTOR
+                    break
+            lam *= LM_LAMBDA_FACTOR
+            if lam > LM_LAMBDA_MAX:
+                return x  # no step lowers the cost: at the minimum
+        decrease = error - new_error
+        x, error = candidate, new_error
+        if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
+            break
+    return x
+
+
 def levenberg_marquardt(graph, values, params, free_dims=None):
     """``gtsam.Values`` minimising ``graph`` from ``values`` (at most ``params.max_iterations``).
 
@@ -49,41 +90,27 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
     whole log's, or LM would stop before moving them.
     """
     dims = values.dim() if free_dims is None else min(int(free_dims), values.dim())
-    absolute_tol = LM_COST_DECREASE_PER_DIM * float(dims)
     key_dims = _dims(values)
     # the damping factors' constant parts, once per dimension
     parts = {dim: (np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
              for dim in {d for _, d in key_dims}}
-    error = graph.error(values)
-    lam = LM_LAMBDA_INITIAL
-    for _ in range(int(params.max_iterations)):
-        linear = graph.linearize(values)
-        while True:
-            damped = linear.clone()
-            root = np.sqrt(lam)
-            scaled = {dim: root * eye for dim, (eye, _, _) in parts.items()}
-            for key, dim in key_dims:
-                _, zero, unit = parts[dim]
-                damped.add(gtsam.JacobianFactor(key, scaled[dim], zero, unit))
-            try:
-                delta = damped.optimize()
-            except RuntimeError:  # indefinite: damp harder
-                delta = None
-            if delta is not None:
-                candidate = values.retract(delta)
-                new_error = graph.error(candidate)
-                predicted = error - linear.error(delta)
-                if predicted > 0 and (error - new_error) / predicted > LM_MIN_MODEL_FIDELITY:
-                    lam = lam / LM_LAMBDA_FACTOR
-                    break
-            lam *= LM_LAMBDA_FACTOR
-            if lam > LM_LAMBDA_MAX:
-                return values  # no step lowers the cost: at the minimum
-        decrease = error - new_error
-        values, error = candidate, new_error
-        if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
-            break
-    return values
+
+    def try_step(x, error, linear, lam):
+        damped = linear.clone()
+        root = np.sqrt(lam)
+        scaled = {dim: root * eye for dim, (eye, _, _) in parts.items()}
+        for key, dim in key_dims:
+            _, zero, unit = parts[dim]
+            damped.add(gtsam.JacobianFactor(key, scaled[dim], zero, unit))
+        try:
+            delta = damped.optimize()
+        except RuntimeError:  # indefinite: damp harder
+            return None
+        candidate = x.retract(delta)
+        return candidate, graph.error(candidate), error - linear.error(delta)
+
+    return damped_descent(values, graph.error(values), graph.linearize, try_step,
+                          params.max_iterations, LM_COST_DECREASE_PER_DIM * float(dims))
 
 
 def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
@@ -109,37 +136,28 @@ def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
     -------
     The last point accepted (``x0`` if no step lowers the cost).
     """
-    absolute_tol = LM_COST_DECREASE_PER_DIM * float(dim)
-    x = x0
-    r, J = rows_fn(x, True)
-    error = 0.5 * float(r @ r)
-    lam = LM_LAMBDA_INITIAL
     eye = np.eye(dim)
-    for _ in range(int(max_iterations)):
-        JtJ, g = J.T @ J, J.T @ r
-        while True:
-            try:
-                delta = -np.linalg.solve(JtJ + lam * eye, g)
-            except np.linalg.LinAlgError:  # indefinite: damp harder
-                delta = None
-            if delta is not None and np.all(np.isfinite(delta)):
-                candidate = retract(x, delta)
-                new_r, _ = rows_fn(candidate, False)
-                new_error = 0.5 * float(new_r @ new_r)
-                model = r + J @ delta
-                predicted = error - 0.5 * float(model @ model)
-                if predicted > 0 and (error - new_error) / predicted > LM_MIN_MODEL_FIDELITY:
-                    lam = lam / LM_LAMBDA_FACTOR
-                    break
-            lam *= LM_LAMBDA_FACTOR
-            if lam > LM_LAMBDA_MAX:
-                return x  # no step lowers the cost: at the minimum
-        decrease = error - new_error
-        x, error = candidate, new_error
-        if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
-            break
+
+    def linearize(x):
         r, J = rows_fn(x, True)
-    return x
+        return r, J, J.T @ J, J.T @ r
+
+    def try_step(x, error, model, lam):
+        r, J, JtJ, g = model
+        try:
+            delta = -np.linalg.solve(JtJ + lam * eye, g)
+        except np.linalg.LinAlgError:  # indefinite: damp harder
+            return None
+        if not np.all(np.isfinite(delta)):
+            return None
+        candidate = retract(x, delta)
+        new_r, _ = rows_fn(candidate, False)
+        predicted = error - 0.5 * float((r + J @ delta) @ (r + J @ delta))
+        return candidate, 0.5 * float(new_r @ new_r), predicted
+
+    r0, _ = rows_fn(x0, False)
+    return damped_descent(x0, 0.5 * float(r0 @ r0), linearize, try_step, max_iterations,
+                          LM_COST_DECREASE_PER_DIM * float(dim))
 
 
 def covariance(cov_fn, key, n):
