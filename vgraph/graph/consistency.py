@@ -7,10 +7,11 @@ frames whose own features say otherwise: on the noisy paper flight q is 0.6 deg/
 older frames are marginalised at the old point), so the frame says how far its answer may be
 off: where the frame solved alone (under stage one's robust cost, from the window's answer
 pitched up and down by the valley step and from the per-frame J3 solve) explains its features
-better by more than
-:data:`DISAGREEMENT_CHI2`, the difference between the two solutions is added to the reported
-covariance. docs/tuning.md#fixed-lag-valleys.
+better by more than :data:`DISAGREEMENT_CHI2`, the difference between the two solutions is
+added to the reported covariance (docs/tuning.md, "Fixed-lag valleys").
 """
+from dataclasses import replace
+
 import numpy as np
 
 from .initial import (direction_of_wind_angles, frame_losses, refined_guess,
@@ -81,8 +82,6 @@ def largest(disagreements):
 def widened(estimate, disagreement):
     """``estimate`` (a FrameEstimate) with each sigma widened by the disagreement, in
     quadrature: ``sqrt(sigma^2 + d^2)`` per rate and angle."""
-    from dataclasses import replace
-
     d_omega, d_angles = disagreement
     return replace(estimate,
                    sigma_omega=np.hypot(estimate.sigma_omega, d_omega),
