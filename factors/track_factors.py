@@ -100,8 +100,8 @@ def attitude_kinematics_factor(key_Ra, key_Rb, key_wa, key_wb, dt, sigma):
                               [key_Ra, key_Rb, key_wa, key_wb], partial(_attitude_error, dt))
 
 
-def _skews(v):
-    """``[v]x`` of each row of ``v`` (K, 3), shape (K, 3, 3)."""
+def skews(v):
+    """``[v]x`` of each row of ``v`` (..., 3), shape (..., 3, 3): :func:`skew` of many."""
     S = np.zeros(v.shape[:-1] + (3, 3))
     S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
     S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
@@ -180,14 +180,14 @@ class StackedAttitudeKinematics:
         th2 = np.where(small, 1.0, angle ** 2)
         c = np.where(small, 1.0 / 12.0 + angle ** 2 / 720.0,
                      1.0 / th2 - (1.0 + cos) / (2.0 * np.where(small, 1.0, angle * sin)))
-        S = _skews(phi)
+        S = skews(phi)
         H_log = np.eye(3) + 0.5 * S + c[:, None, None] * (S @ S)
         # rotation_increment of every step
         q = dt * dt / 12.0
         theta = 0.5 * dt * (wa + wb) + q * cross_rows(wa, wb)
         half = 0.5 * dt[:, :, None] * np.eye(3)
-        J_a = half - q[:, :, None] * _skews(wb)
-        J_b = half + q[:, :, None] * _skews(wa)
+        J_a = half - q[:, :, None] * skews(wb)
+        J_b = half + q[:, :, None] * skews(wa)
         J = (-H_log @ np.transpose(E, (0, 2, 1)), H_log, -J_a, -J_b)
         self._rows = (phi - theta, J)
         self._state = [b"".join(x.tobytes() for x in r) for r in read]

@@ -113,9 +113,7 @@ def _expmaps(v):
     safe = np.where(small, 1.0, angle)
     a = np.where(small, 1.0, np.sin(angle) / safe)
     b = np.where(small, 0.5, (1.0 - np.cos(angle)) / (safe * safe))
-    S = np.zeros(v.shape[:1] + (3, 3))
-    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    S = tf.skews(v)
     return np.eye(3) + a[:, None, None] * S + b[:, None, None] * (S @ S)
 
 
@@ -127,13 +125,6 @@ def _tangent_bases(c):
     b1 = np.where(near_x[:, None], np.stack([-z, zero, x], 1), np.stack([zero, z, -y], 1))
     b1 /= np.sqrt(np.einsum("pi,pi->p", b1, b1))[:, None]
     return np.stack([b1, tf.cross_rows(c, b1)], axis=2)
-
-
-def _rows_cross(a, b):
-    """Row-wise cross product of arrays (..., 3)."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
 def _solve_or_nan(a, b):
@@ -185,21 +176,21 @@ def pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
         Qd = Q @ _expmaps(delta)
         # coplanarity_residual with R_i = I, p_i = 0, R_j = Qd, p_j = c, each pair at once
         b_j = np.einsum("pnj,pij->pni", uj, Qd)
-        n = _rows_cross(c[:, None, :], ui)
+        n = tf.cross_rows(c[:, None, :], ui)
         n_len = np.maximum(np.sqrt(np.einsum("pni,pni->pn", n, n)), 1e-300)
         n_hat = n / n_len[..., None]
         e = np.einsum("pni,pni->pn", b_j, n_hat)
         g = (b_j - e[..., None] * n_hat) / n_len[..., None]  # d e / d n
         if it < 2:  # each track's sigma (coplanarity_sigma), at the start and once more
-            d_i = _rows_cross(g, c[:, None, :])
+            d_i = tf.cross_rows(g, c[:, None, :])
             d_i -= np.einsum("pni,pni->pn", d_i, ui)[..., None] * ui
             d_j = n_hat - np.einsum("pni,pni->pn", n_hat, b_j)[..., None] * b_j
             new_sig = np.maximum(sigma_bearing * np.sqrt(np.einsum("pni,pni->pn", d_i, d_i)
                                                          + np.einsum("pni,pni->pn", d_j, d_j)),
                                  floor)
             sig = np.where(active[:, None], new_sig, sig)
-        de_dc = _rows_cross(ui, g)
-        J_Rj = _rows_cross(uj, np.einsum("pni,pij->pnj", n_hat, Qd))
+        de_dc = tf.cross_rows(ui, g)
+        J_Rj = tf.cross_rows(uj, np.einsum("pni,pij->pnj", n_hat, Qd))
         r = e / sig
         w = robust_weights(r, kernel, k) * mask
         B = _tangent_bases(c)
@@ -404,11 +395,11 @@ def chords_residuals(chords, flows):
     sb = np.array([c.sigma_bearing for c in chords])[of]
     # coplanarity_residual and coplanarity_sigma with R_i = I, p_i = 0, R_j = Q, p_j = c
     b_j = np.einsum("tij,tj->ti", Q, m_j)
-    n = _rows_cross(cvec, m_i)
+    n = tf.cross_rows(cvec, m_i)
     n_len = np.maximum(np.sqrt(np.einsum("ti,ti->t", n, n)), 1e-300)
     n_hat = n / n_len[:, None]
     e = np.einsum("ti,ti->t", b_j, n_hat)
-    d_i = _rows_cross((b_j - e[:, None] * n_hat) / n_len[:, None], cvec)
+    d_i = tf.cross_rows((b_j - e[:, None] * n_hat) / n_len[:, None], cvec)
     d_i -= np.einsum("ti,ti->t", d_i, m_i)[:, None] * m_i
     d_j = n_hat - np.einsum("ti,ti->t", n_hat, b_j)[:, None] * b_j
     sig = np.maximum(sb * np.sqrt(np.einsum("ti,ti->t", d_i, d_i)
