@@ -1,8 +1,10 @@
 """Video import + tracking speed and memory on one core, and MP4 against PNG frames.
 
 The paper flight (or its first ``--seconds``) is simulated and rendered at 640 x 480 once, the
-frames encoded (``cv2.VideoWriter``; by default mp4v in .mp4, the only MP4 encoder this
-opencv-python-headless has) with an OpenCV calibration file, then:
+frames encoded with an OpenCV calibration file: by default as H.264 in .mp4 (libx264 through
+PyAV, ``pip install -e '.[bench]'``, at x264's default quality, CRF 23: what FFmpeg, phones and
+most cameras write), or by ``cv2.VideoWriter`` (mp4v, MJPG, VP90, FFV1; mp4v is the only MP4
+encoder this opencv-python-headless has, at a fixed bitrate of about 6 KB a frame), then:
 
 1. speed: ``import_video`` (decode + grey frame write, ``--frame-format``) and ``track_log``
    (frame read + KLT) on the video, each timed ``--repeats`` times in this one process with
@@ -16,7 +18,8 @@ opencv-python-headless has) with an OpenCV calibration file, then:
    ratio (p, q, r together) is at most 1.3.
 
 Usage: ``python benchmarks/bench_video.py [--seconds 20] [--repeats 3] [--dir DIR]
-[--scenario paper --seed N] [--codec mp4v|MJPG|VP90|FFV1] [--frame-format pgm|png]
+[--scenario paper --seed N] [--codec h264|mp4v|MJPG|VP90|FFV1] [--crf N]
+[--frame-format pgm|png]
 [--max-features N --window PX --levels N --refill-below F --fb-levels N]`` (the tracker's
 settings; default its defaults). A ``--dir`` that already holds the rendered flight (``png/``)
 is reused (whatever ``--scenario`` and ``--seconds`` say).
@@ -45,7 +48,9 @@ RATES = ("p", "q", "r")
 #: lossless; MJPG in .mp4 loses 1.35 grey levels, mp4v 2.4, VP90 2.1; no H.264, HEVC
 #: or AV1 encoder is built in; VideoWriter's quality property and OPENCV_FFMPEG_WRITER_OPTIONS
 #: change nothing for these).
-CODECS = {"mp4v": ".mp4", "MJPG": ".mp4", "FFV1": ".mp4", "VP90": ".webm"}
+CODECS = {"mp4v": ".mp4", "MJPG": ".mp4", "FFV1": ".mp4", "VP90": ".webm", "h264": ".mp4"}
+#: x264's own default constant rate factor (lower is better quality; 18 is near lossless).
+DEFAULT_CRF = 23
 #: Issue 10's targets.
 TARGET_FRAMES_PER_S = 60.0
 TARGET_RMS_RATIO = 1.3
@@ -84,7 +89,7 @@ def render_flight(root, seconds, name="paper", seed=None):
     return png, sc.camera, float(sc.fps)
 
 
-def write_video(png, camera, fps, path, codec="mp4v", n=None):
+def write_video(png, camera, fps, path, codec="h264", n=None, crf=DEFAULT_CRF):
     """Encode the rendered frames (or ``n`` of them, played forwards then backwards)."""
     from vgraph.datasets.flightlog import read_frames
 
@@ -92,6 +97,8 @@ def write_video(png, camera, fps, path, codec="mp4v", n=None):
     if n is not None:
         bounce = files + files[-2:0:-1]
         files = [bounce[k % len(bounce)] for k in range(n)]
+    if codec == "h264":
+        return _write_h264(png, files, camera, fps, path, crf)
     w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), fps,
                         (camera.width, camera.height))
     if not w.isOpened():
@@ -99,6 +106,25 @@ def write_video(png, camera, fps, path, codec="mp4v", n=None):
     for f in files:
         w.write(cv2.cvtColor(cv2.imread(str(png / f), cv2.IMREAD_GRAYSCALE), cv2.COLOR_GRAY2BGR))
     w.release()
+    return len(files)
+
+
+def _write_h264(png, files, camera, fps, path, crf):
+    """H.264 (libx264, yuv420p, preset medium) in .mp4 through PyAV."""
+    from fractions import Fraction
+
+    try:
+        import av
+    except ImportError:
+        raise SystemExit("--codec h264 needs PyAV: pip install -e '.[bench]' (or --codec mp4v)")
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001),
+                                options={"crf": str(crf), "preset": "medium"})
+        stream.width, stream.height, stream.pix_fmt = camera.width, camera.height, "yuv420p"
+        for f in files:
+            grey = cv2.imread(str(png / f), cv2.IMREAD_GRAYSCALE)
+            out.mux(stream.encode(av.VideoFrame.from_ndarray(grey, format="gray")))
+        out.mux(stream.encode())
     return len(files)
 
 
@@ -159,7 +185,9 @@ def main():
     ap.add_argument("--levels", type=int)
     ap.add_argument("--refill-below", type=float)
     ap.add_argument("--fb-levels", type=int)
-    ap.add_argument("--codec", choices=sorted(CODECS), default="mp4v")
+    ap.add_argument("--codec", choices=sorted(CODECS), default="h264")
+    ap.add_argument("--crf", type=int, default=DEFAULT_CRF,
+                    help=f"h264 quality, x264's constant rate factor (default {DEFAULT_CRF})")
     ap.add_argument("--scenario", default="paper", help="shipped scenario (default paper)")
     ap.add_argument("--seed", type=int, help="the scenario's city seed (default its own)")
     ap.add_argument("--frame-format", choices=("pgm", "png"), default="pgm")
@@ -184,10 +212,11 @@ def main():
         else:
             png, camera, fps = render_flight(root, args.seconds, args.scenario, args.seed)
         mp4 = root / f"flight{CODECS[args.codec]}"
-        n = write_video(png, camera, fps, mp4, args.codec)
+        n = write_video(png, camera, fps, mp4, args.codec, crf=args.crf)
         write_calibration(camera, root / "calib.yaml")
         print(f"rendered {n} frames of {camera.width} x {camera.height} and encoded "
-              f"{mp4.stat().st_size / 1e6:.1f} MB of {args.codec} in "
+              f"{mp4.stat().st_size / 1e6:.1f} MB of {args.codec}"
+              f"{f' (CRF {args.crf})' if args.codec == 'h264' else ''} in "
               f"{time.perf_counter() - t0:.0f} s; decoded frames differ from the rendered ones by "
               f"{codec_loss(png, mp4):.2f} grey levels on average", flush=True)
 
@@ -218,7 +247,7 @@ def main():
         peaks = []
         for frames in MEMORY_FRAMES:
             video = root / f"memory_{frames}{CODECS[args.codec]}"
-            write_video(png, camera, fps, video, args.codec, frames)
+            write_video(png, camera, fps, video, args.codec, frames, args.crf)
             out = subprocess.run([sys.executable, "-c", _MEMORY, str(video),
                                   str(root / "calib.yaml"), str(root / "memlog"),
                                   json.dumps(options), args.frame_format],
