@@ -100,3 +100,54 @@ def test_a_second_screening_takes_tracks_back():
         assert 1 in a.flow.track_id and 2 not in a.flow.track_id
     assert twice.left_out == once.left_out == [1, 1, 1]
 
+
+
+def _frames_with_bias(bias_per_s, n=200, noise=0.002, seed=4):
+    """A prepared log of 3 noisy random frames (Eq. 38 exact plus Gaussian flow noise, 1/s),
+    with tracks 0-59 left out and their flow moved by ``bias_per_s`` (normalised units per s,
+    along mu) in every frame; and the truth (omega_body, t_cam)."""
+    from dataclasses import replace
+
+    from vgraph.datasets.camera import CameraModel
+    from vgraph.graph import GraphParameters
+    from vgraph.graph.prepare import prepare_log
+    from vgraph.synthetic_flow import random_frame
+
+    rng = np.random.default_rng(seed)
+    omega, V = np.array([0.05, -0.02, 0.01]), np.array([0.0, 0.0, 100.0])
+    flows = []
+    for k in range(3):
+        f, _ = random_frame(rng, np.eye(3), omega, V, n, flow_noise=noise, frame=k,
+                            t_s=k / 30.0)
+        bad = f.track_id < 60
+        flows.append(replace(f, mu_dot=f.mu_dot + bias_per_s * bad))
+    log = prepare_log(flows, CameraModel.from_fov(), GraphParameters(max_features=400))
+    log = replace(log, sigma_flow=noise).without_tracks(set(range(60)))
+    return log, omega, V / np.linalg.norm(V)
+
+
+def test_consistent_left_out_tracks_do_not_contaminate_a_frame():
+    """Tracks left out though consistent with the motion (a false alarm, a slow drift) move
+    the frame's solution by no more than chance: below the 0.999 quantile of chi-square(5)."""
+    from vgraph.graph.screening import CONTAMINATED_CHI2, contaminated, contamination_shift
+
+    log, omega, t = _frames_with_bias(0.0)
+    assert log.left_out[1] == 60
+    shift = contamination_shift(log, 1, omega, t, log.sigma_flow)
+    assert 0.0 <= shift < CONTAMINATED_CHI2
+    assert not contaminated(log, 1, omega, t, log.sigma_flow)
+
+
+def test_left_out_tracks_that_would_move_a_frame_contaminate_it():
+    """Left-out tracks whose flow is 10 noise sigmas off (a fast drift) would pull the frame's
+    rates far beyond its noise: the frame is contaminated. Frames with nothing left out, or
+    without a direction, never are."""
+    from vgraph.graph.screening import CONTAMINATED_CHI2, contaminated, contamination_shift
+
+    log, omega, t = _frames_with_bias(0.02)
+    assert contamination_shift(log, 1, omega, t, log.sigma_flow) > 3 * CONTAMINATED_CHI2
+    assert contaminated(log, 1, omega, t, log.sigma_flow)
+    assert not contaminated(log, 1, omega, None, log.sigma_flow)
+    clean = log.without_tracks(set())
+    assert clean.left_out_mask[1] is None
+    assert not contaminated(clean, 1, omega, t, log.sigma_flow)

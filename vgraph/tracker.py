@@ -21,8 +21,7 @@ optical axis moves an image corner about 23 px per frame, and 4 pyramid levels (
 with a 21 px window follow displacements of several tens of pixels even without the velocity
 prediction. ``win_size_px=11, refill_below=0.9, fb_max_level=1`` track 1.5 times faster, with
 lower rates errors on the rendered 640 x 480 flights measured, but the track screening then
-leaves out so many tracks on a small (320 x 240) rolling flight that most of its frames are
-flagged ``contaminated``; the 21 px window with only the top-up or backward-level saving costs
+leaves out more tracks (up to a quarter more) on a small (320 x 240) rolling flight; the 21 px window with only the top-up or backward-level saving costs
 the paper flight about 4% in rates RMS (docs/tuning.md, "Video import, tracking speed and time
 alignment").
 """

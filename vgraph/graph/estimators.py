@@ -211,13 +211,15 @@ class TwoStageRun:
         return {j: [relative_rotation_factor(c, self.log.R_body_paper)]
                 for j, c in self.chords.items()}
 
-    def report(self, k, omega_body, rate_cov):
-        """Frame ``k``'s FrameEstimate from the angle backend's current estimate."""
+    def report(self, k, omega_body, rate_cov, t_cam, sigma_flow):
+        """Frame ``k``'s FrameEstimate from the angle backend's current estimate; ``t_cam``,
+        ``sigma_flow``: stage one's direction and the flow noise, for the contamination test."""
         angles = self.angle_backend.estimate().atVector(A(k))
         cov = self.angles.angle_covariance(k, angles, self.angle_backend.marginal(A(k), 2))
         est = frame_estimate(self.log.frames[k], omega_body, rate_cov, angles, cov,
                              self.log.params, k in self.angles.parallax)
-        if est.status == Status.OK and contaminated(self.log, k):
+        if est.status == Status.OK and contaminated(self.log, k, omega_body, t_cam,
+                                                     sigma_flow):
             est = replace(est, status=Status.CONTAMINATED)
         return est
 
@@ -303,7 +305,7 @@ class GraphEstimator:
         rates = [(w, t, run.rate_backend.marginal(W(k), 3)) for k, (w, t, _) in enumerate(rates)]
         for k in progress_steps(K, "wind angles", progress):
             run.add_angles(k, sigma, *rates[k], extra=chords.get(k, ()))
-        return [run.report(k, rates[k][0], rates[k][2]) for k in range(K)]
+        return [run.report(k, rates[k][0], rates[k][2], rates[k][1], sigma) for k in range(K)]
 
     def _rates(self, log, progress, stage, warm=None, keep=None, rotations=None, moving=None):
         """``(run, rates)``: a new run with stage one over every frame of ``log``, and each
@@ -399,7 +401,7 @@ class FixedLagEstimator(GraphEstimator):
                              tested + [run.screening_chord_ending_at(k, sigma)])
             run.add_angles(k, sigma, omega, t_cam, rate_cov, extra=chords,
                            tracks=screening.tested)
-            est = run.report(k, omega, rate_cov)
+            est = run.report(k, omega, rate_cov, t_cam, sigma)
             # the window may carry a valley its frames no longer support: say how far off,
             # for as long as the contradicting frame is inside the window
             off = frame_disagreement(log.frames[k], sigma, log.params, omega, t_cam)

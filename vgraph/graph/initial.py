@@ -76,18 +76,14 @@ def refined_guess(frame, sigma_flow, params, omega0, t0):
     overhead on a five-dimensional system.
     """
     f, R = frame.flow, frame.R_body_paper
-    rows_of = gf.stacked_features([(f.mu, f.nu, f.mu_dot, f.nu_dot)], [np.full(len(f), sigma_flow)])
+    rows_of = _stacked_flow(f, sigma_flow)
     omega0 = np.asarray(omega0, float)
     prior_sigma = float(params.initial_rate_sigma)
-    kernel, k = params.robust_kernel, params.robust_threshold
     prior_J = np.hstack([np.eye(3) / prior_sigma, np.zeros((3, 2))])
 
     def rows(x, want_h):
         omega, unit = x
-        Hd = np.zeros((3, 2), order="F")
-        t = unit.point3(Hd)
-        r, J_w, J_t = gf.stacked_rows(rows_of, R, True, kernel, k, R.T @ omega, t,
-                                      Hd.reshape(6), want_h)
+        r, J_w, J_t = _flow_rows(rows_of, R, params, omega, unit, want_h)
         r = np.concatenate([r, (omega - omega0) / prior_sigma])
         if not want_h:
             return r, None
@@ -102,6 +98,51 @@ def refined_guess(frame, sigma_flow, params, omega0, t0):
     if not expands(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega, t):
         t = -t  # the mirror solution of Eq. 38
     return omega, t
+
+
+def _stacked_flow(flow, sigma_flow):
+    return gf.stacked_features([(flow.mu, flow.nu, flow.mu_dot, flow.nu_dot)],
+                               [np.full(len(flow), sigma_flow)])
+
+
+def _flow_rows(rows_of, R, params, omega_body, unit, want_h):
+    """Stage one's robust, whitened Eq. 38 rows of one flow and their Jacobians with respect
+    to the body rates and ``unit``'s tangent."""
+    Hd = np.zeros((3, 2), order="F")
+    t = unit.point3(Hd)
+    return gf.stacked_rows(rows_of, R, True, params.robust_kernel, params.robust_threshold,
+                           R.T @ omega_body, t, Hd.reshape(6), want_h)
+
+
+def frame_normal_equations(flow, R_body_paper, sigma_flow, params, omega_body, t_cam):
+    """Gauss-Newton information and gradient of a flow's features under stage one's robust
+    cost at (omega_body, t_cam), in (body rates, the tangent of ``gtsam.Unit3(t_cam)``).
+
+    Parameters
+    ----------
+    flow : vgraph.flow.FrameFlow
+    R_body_paper : array, shape (3, 3)
+    sigma_flow : float
+        Flow noise, 1/s.
+    params : GraphParameters
+        The robust kernel and its threshold.
+    omega_body : array, shape (3,), body axes, rad/s
+    t_cam : array, shape (3,), paper camera axes, unit
+
+    Returns
+    -------
+    H : array, shape (5, 5)
+        ``J^T J`` of the robustly weighted, whitened rows (chi-square units).
+    g : array, shape (5,)
+        ``J^T r``: half the cost's gradient.
+    """
+    if not len(flow):
+        return np.zeros((5, 5)), np.zeros(5)
+    r, J_w, J_t = _flow_rows(_stacked_flow(flow, sigma_flow), R_body_paper, params,
+                             np.asarray(omega_body, float), gtsam.Unit3(np.asarray(t_cam, float)),
+                             True)
+    J = np.hstack([J_w, J_t])
+    return J.T @ J, J.T @ r
 
 
 def valley_candidates(frame, log, sigma_flow, omega, t):

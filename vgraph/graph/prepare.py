@@ -75,6 +75,8 @@ class PreparedLog:
     left_out : list of int
         Per frame, finite features of the tracks the screening left out
         (:mod:`vgraph.graph.screening`); all 0 before it.
+    left_out_mask : list of (array of bool or None)
+        Per frame, which of ``flows[k]``'s features those are (None: none); empty before it.
     """
 
     frames: list
@@ -88,6 +90,7 @@ class PreparedLog:
     flows: tuple = ()
     left_out: list = field(default_factory=list)
     rate_walk_huber: float = np.inf
+    left_out_mask: list = field(default_factory=list)
 
     def without_tracks(self, rejected):
         """The log with the tracks ``rejected`` (a set of ids, replacing any set this log left
@@ -95,13 +98,15 @@ class PreparedLog:
         noise is kept."""
         ids = np.fromiter(rejected, dtype=np.int64, count=len(rejected))
         frames, left_out = list(self.frames), [0] * len(self.frames)
+        masks = [None] * len(self.frames)
         for k, flow in enumerate(self.flows):
             bad = np.isin(flow.track_id, ids)
             left_out[k] = int(bad.sum())
+            masks[k] = bad if left_out[k] else None
             # from the whole flow again where tracks go, or come back, since this log was made
             if left_out[k] or (self.left_out and self.left_out[k]):
                 frames[k] = prepare_frame(k, flow.subset(~bad), self.params, self.R_body_paper)
-        return replace(self, frames=frames, left_out=left_out)
+        return replace(self, frames=frames, left_out=left_out, left_out_mask=masks)
 
 
 def validate_flows(flows, camera):
@@ -157,7 +162,8 @@ def prepare_log(flows, camera, params, causal=False):
     if walk is None:
         walk = CAUSAL_RATE_WALK_HUBER if causal else np.inf
     return PreparedLog(frames, R, dt, focal, sigma_flow, float(search), params,
-                       float(chord), flows, [0] * len(frames), float(walk))
+                       float(chord), flows, [0] * len(frames), float(walk),
+                       [None] * len(frames))
 
 
 def prepare_frame(k, flow, params, R_body_paper):

@@ -16,6 +16,7 @@ import numpy as np
 from vgraph.factors.foe_residual import foe_residual
 
 from .chords import chord_residuals, chords_residuals
+from .initial import frame_normal_equations
 from .noise import robust_sigma
 from .prepare import prepare_frame
 
@@ -27,9 +28,13 @@ _Z_FALSE_ALARM = 3.719
 #: Baseline of the screening's own chords, s: short enough that most tracks span one, long
 #: enough that a drift of a few px/s moves a ray by several times its noise.
 SCREENING_CHORD_LAG_S = 0.25
-#: A frame whose features were this share or more of left-out tracks has status
-#: ``contaminated``: with that much inconsistent evidence the rest may be wrong too.
-CONTAMINATED_SHARE = 0.25
+#: A frame is ``contaminated`` where its left-out tracks would have moved its solution (rates
+#: and direction, 5 unknowns) by more than the 0.999 quantile of chi-square(5) on the features
+#: it kept: the frame's own evidence was corrupted enough to matter, and what was kept may be
+#: too. (It was a share of the frame's features, 25%: on tracks from images the screening
+#: leaves out 25-50% of every frame's features, slow KLT drifts, and it flagged every frame of
+#: logs whose rates were within 0.02 deg/s; docs/tuning.md, "When a frame is contaminated".)
+CONTAMINATED_CHI2 = 20.52
 
 
 def chi2_quantile(dof, z=_Z_FALSE_ALARM):
@@ -212,11 +217,48 @@ def truncation_factors(flows, sigma_flow):
     return ids, sigma_flow / np.sqrt(sigma_flow ** 2 + trunc_var)
 
 
-def contaminated(log, k):
-    """Whether frame ``k`` lost at least :data:`CONTAMINATED_SHARE` of its features to the
-    screening."""
-    n = len(log.flows[k]) if log.flows else 0
-    return n > 0 and log.left_out[k] >= CONTAMINATED_SHARE * n
+def contamination_shift(log, k, omega_body, t_cam, sigma_flow):
+    """How far frame ``k``'s left-out features would have moved its solution, as a chi-square
+    on the features it kept (0 where it left none out).
+
+    One Gauss-Newton step of the frame alone (stage one's robust cost, rates and direction)
+    from (omega_body, t_cam) with the kept features, and one with the left-out ones added
+    (weighted by the share of the screened features the thinning kept, as the frame would have
+    thinned them); the chi-square is the kept features' cost between the two steps' ends,
+    ``d^T H_kept d``. A left-out track that drifts slowly (a KLT patch deforming) barely moves
+    a frame; a fast drift or a mismatch does.
+
+    Parameters
+    ----------
+    log : vgraph.graph.prepare.PreparedLog
+    k : int
+    omega_body : array, shape (3,), body axes, rad/s
+    t_cam : array, shape (3,) or None
+        Stage one's direction, paper camera axes (None: no direction, 0 returned).
+    sigma_flow : float
+        Flow noise, 1/s.
+    """
+    mask = log.left_out_mask[k] if k < len(log.left_out_mask) else None
+    frame = log.frames[k]
+    if mask is None or t_cam is None or not frame.ok:
+        return 0.0
+    flow = log.flows[k]
+    pool = len(flow) - int(mask.sum())
+    weight = len(frame.flow) / pool if pool > 0 else 1.0
+    args = (log.R_body_paper, sigma_flow, log.params, omega_body, t_cam)
+    H_kept, g_kept = frame_normal_equations(frame.flow, *args)
+    H_out, g_out = frame_normal_equations(flow.subset(mask), *args)
+    step_kept = np.linalg.lstsq(H_kept, -g_kept, rcond=None)[0]
+    step_all = np.linalg.lstsq(H_kept + weight * H_out, -(g_kept + weight * g_out),
+                               rcond=None)[0]
+    d = step_all - step_kept
+    return float(d @ H_kept @ d)
+
+
+def contaminated(log, k, omega_body, t_cam, sigma_flow):
+    """Whether frame ``k``'s left-out tracks would have moved its solution by more than
+    :data:`CONTAMINATED_CHI2` on its own kept evidence (:func:`contamination_shift`)."""
+    return contamination_shift(log, k, omega_body, t_cam, sigma_flow) > CONTAMINATED_CHI2
 
 
 class CausalScreening:
@@ -263,6 +305,7 @@ class CausalScreening:
             log.frames[k] = prepare_frame(k, log.flows[k].subset(use), log.params,
                                           log.R_body_paper)
         log.left_out[k] = int(bad.sum())
+        log.left_out_mask[k] = bad if log.left_out[k] else None
 
     def _rejected_mask(self, ids):
         if not self.rejected:
