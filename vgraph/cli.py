@@ -170,7 +170,7 @@ def build_parser():
     p.add_argument("--max-features", type=_positive_int, default=None, metavar="N",
                    help="live tracks aimed for per frame (default 300)")
     p.add_argument("--window", type=_positive_int, default=None, metavar="PX",
-                   help="Lucas-Kanade window side, px (default 21)")
+                   help="Lucas-Kanade window side, px (default 17)")
     p.add_argument("--levels", type=_non_negative_int, default=None, metavar="N",
                    help="pyramid levels above the full image (default 3)")
     p.add_argument("--fb-threshold", type=_positive_float, default=None, metavar="PX",
@@ -181,7 +181,7 @@ def build_parser():
                    help="least spacing of new corners, px (default 10)")
     p.add_argument("--refill-below", type=_finite_float, default=None, metavar="F",
                    help="look for new corners once the tracks fall below this fraction of the "
-                        "count after the last top-up, 0 to 1 (default 1: every frame)")
+                        "count after the last top-up, 0 to 1 (default 0.9; 1: every frame)")
     p.add_argument("--fb-levels", type=_non_negative_int, default=None, metavar="N",
                    help="pyramid levels of the backward (checking) pass (default: --levels)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

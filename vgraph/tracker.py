@@ -16,14 +16,16 @@ the image that hold fewer than their share of ``max_features``, at least ``min_d
 from every live track; shares left unused by featureless cells (sky) go to the strongest
 remaining corners anywhere. Track ids count up and are never reused.
 
-The defaults are chosen for the paper's flight (640 x 480 at 30 fps): a 100 deg/s roll about the
-optical axis moves an image corner about 23 px per frame, and 4 pyramid levels (``max_level=3``)
-with a 21 px window follow displacements of several tens of pixels even without the velocity
-prediction. ``win_size_px=11, refill_below=0.9, fb_max_level=1`` track 1.5 times faster, with
-lower rates errors on the rendered 640 x 480 flights measured, but the track screening then
-leaves out more tracks (up to a quarter more) on a small (320 x 240) rolling flight; the 21 px window with only the top-up or backward-level saving costs
-the paper flight about 4% in rates RMS (docs/tuning.md, "Video import, tracking speed and time
-alignment").
+The defaults were chosen by tracking the rendered `paper` (two cities), `low-slow` and `cruise`
+flights (640 x 480, 30 fps) with each setting and scoring per-frame J3 and the J3 smoother
+against the truth: a 17 px window, 4 pyramid levels (``max_level=3``: a 100 deg/s roll about
+the optical axis moves an image corner about 23 px per frame) checked backward on all of them,
+and new corners only once the tracks fall to 90% (``refill_below=0.9``). Against the 21 px
+window with corners every frame (the defaults before) they track 2 times faster, with lower
+smoother errors in 13 of the 20 figures (higher by up to 30% in the rest) and lower per-frame
+J3 errors in 17. A 13 px window was faster still but bent the long-baseline chords in one
+city's far-clutter stretch (alpha 7.7 deg RMS), and fewer backward levels let through the
+jumps that give per-frame J3 5 deg/s outliers (docs/tuning.md, "Tracker defaults").
 """
 import hashlib
 import os
@@ -118,8 +120,7 @@ class FeatureTracker:
         frames.
     refill_below : float
         New corners are looked for only once the live tracks fall below this fraction of the
-        count after the last top-up (or of ``max_features``, if less); 1 (the default) tops up
-        every frame.
+        count after the last top-up (or of ``max_features``, if less); 1 tops up every frame.
         The corner detector costs a whole image's work however few corners are wanted, about
         as much as tracking, and a scene with little texture (sky) may never fill
         ``max_features``; see docs/tuning.md.
@@ -130,8 +131,8 @@ class FeatureTracker:
     """
 
     def __init__(self, max_features=300, quality_level=0.01, min_distance_px=10.0, grid=(8, 6),
-                 win_size_px=21, max_level=3, fb_threshold_px=0.5, border_px=4.0, subpix=True,
-                 predict=True, min_ncc=0.9, refill_below=1.0, fb_max_level=None):
+                 win_size_px=17, max_level=3, fb_threshold_px=0.5, border_px=4.0, subpix=True,
+                 predict=True, min_ncc=0.9, refill_below=0.9, fb_max_level=None):
         if int(max_features) < 1:
             raise ValueError(f"max_features must be a positive integer, got {max_features!r}")
         if not 0 < quality_level < 1:
