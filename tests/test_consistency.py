@@ -5,7 +5,8 @@ from vgraph.factors.frames import velocity_direction_from_wind_angles
 from vgraph.flow import log_flows
 from vgraph.graph import GraphParameters
 from vgraph.graph.consistency import (DISAGREEMENT_CHI2, frame_disagreement, largest,
-                                      widened)
+                                      offline_disagreement, widened)
+from vgraph.graph.initial import wind_angles_of_direction
 from vgraph.graph.prepare import prepare_log
 from vgraph.results import FrameEstimate
 
@@ -47,3 +48,21 @@ def test_widening_is_in_quadrature_by_the_largest():
     np.testing.assert_allclose(w.sigma_omega, [0.05, 0.05, 0.02])
     assert np.isclose(w.sigma_alpha, 0.5) and np.isnan(w.sigma_beta)
     assert w.omega is est.omega and w.status == est.status
+
+
+def test_an_offline_direction_the_frame_rejects_is_told_how_far(synthetic_log):
+    """Reported angles 20 deg off in alpha at the true rates and stage-one direction (as a bent
+    chord would leave them): the frame alone puts alpha back to within a few degrees of the
+    truth, so the difference is about -20 deg in alpha; the truth itself passes, and so does a
+    frame without reported angles."""
+    prepared, frame, params, omega, t_cam = _frame(synthetic_log)
+    truth = wind_angles_of_direction(t_cam, frame.R_body_paper)
+    sigma = prepared.sigma_flow
+    assert offline_disagreement(frame, sigma, params, omega, t_cam, truth) is None
+    assert offline_disagreement(frame, sigma, params, omega, t_cam, (np.nan, np.nan)) is None
+    assert offline_disagreement(frame, sigma, params, omega, None, truth) is None
+    bent = (truth[0] + np.deg2rad(20.0), truth[1])
+    d_omega, d_angles = offline_disagreement(frame, sigma, params, omega, t_cam, bent)
+    assert abs(d_angles[0] + np.deg2rad(20.0)) < np.deg2rad(3.0)
+    assert abs(d_angles[1]) < np.deg2rad(3.0)
+    assert np.all(np.abs(d_omega) < 0.01)

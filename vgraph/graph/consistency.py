@@ -1,4 +1,4 @@
-"""A causal window's answer against the frame's own evidence.
+"""A graph's answer against the frame's own evidence.
 
 The fixed-lag smoother carries its window's solution into each new frame. Where parallax was
 weak it may carry the second valley of Eq. 38 (pitch rate traded against the direction) into
@@ -8,7 +8,9 @@ older frames are marginalised at the old point), so the frame says how far its a
 off: where the frame solved alone (under stage one's robust cost, from the window's answer
 pitched up and down by the valley step and from the per-frame J3 solve) explains its features
 better by more than :data:`DISAGREEMENT_CHI2`, the difference between the two solutions is
-added to the reported covariance (docs/tuning.md, "Fixed-lag valleys").
+added to the reported covariance (docs/tuning.md, "Fixed-lag valleys"). The offline modes
+check their frames likewise where stage two's direction, drawn from the chords, scores worse on
+the frame than stage one's (:func:`offline_disagreement`).
 """
 from dataclasses import replace
 
@@ -87,3 +89,45 @@ def widened(estimate, disagreement):
                    sigma_omega=np.hypot(estimate.sigma_omega, d_omega),
                    sigma_alpha=float(np.hypot(estimate.sigma_alpha, d_angles[0])),
                    sigma_beta=float(np.hypot(estimate.sigma_beta, d_angles[1])))
+
+
+def offline_disagreement(frame, sigma_flow, params, omega_body, t_stage_one, angles):
+    """How far an offline answer lies from what the frame alone says, or None.
+
+    Stage two's alpha and beta draw on the chords over 1.5 s, which can carry a direction the
+    frame's own flow rejects (tracks that slide together bend a chord by 10 deg at a sigma below
+    1 deg: docs/tuning.md, "The offline smoother against its frames"). The frame's features at
+    stage one's rates are scored at the reported direction and at stage one's; only where the
+    reported one is worse by more than :data:`DISAGREEMENT_CHI2` is the frame solved alone
+    (:func:`frame_disagreement`, at the reported direction), so most frames cost two residual
+    evaluations.
+
+    Parameters
+    ----------
+    frame : vgraph.graph.prepare.PreparedFrame
+    sigma_flow : float
+        Flow noise, 1/s.
+    params : vgraph.graph.GraphParameters
+    omega_body : array, shape (3,)
+        Stage one's rates, body axes, rad/s.
+    t_stage_one : array, shape (3,) or None
+        Stage one's translation direction, paper camera axes (unit).
+    angles : (float, float)
+        The reported alpha and beta, rad (NaN: none reported).
+
+    Returns
+    -------
+    None, or (d_omega, d_angles)
+        As :func:`frame_disagreement`.
+    """
+    if t_stage_one is None or not frame.ok or not np.all(np.isfinite(angles)):
+        return None
+    R = frame.R_body_paper
+    t_reported = R.T @ direction_of_wind_angles(angles)
+    if np.dot(t_reported, t_stage_one) < 0:
+        t_reported = -t_reported  # Eq. 38 cannot tell t from -t
+    gap = 2.0 * float(np.sum(frame_losses(frame, sigma_flow, params, omega_body, t_reported))
+                      - np.sum(frame_losses(frame, sigma_flow, params, omega_body, t_stage_one)))
+    if not gap > DISAGREEMENT_CHI2:
+        return None
+    return frame_disagreement(frame, sigma_flow, params, omega_body, t_reported)

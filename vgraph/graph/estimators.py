@@ -22,7 +22,7 @@ from vgraph.results import FrameEstimate, Status
 from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
 from .attitude import relative_rotation_factor, unexplained_frames
 from .chords import chord_factor, measure_chord, measure_chords
-from .consistency import frame_disagreement, largest, widened
+from .consistency import frame_disagreement, largest, offline_disagreement, widened
 from .noise import CausalFlowNoise
 from .parameters import (NOISE_WARMUP_S, SCREENING_PASSES, SCREENING_SETTLED,
                          GraphParameters)
@@ -305,7 +305,14 @@ class GraphEstimator:
         rates = [(w, t, run.rate_backend.marginal(W(k), 3)) for k, (w, t, _) in enumerate(rates)]
         for k in progress_steps(K, "wind angles", progress):
             run.add_angles(k, sigma, *rates[k], extra=chords.get(k, ()))
-        return [run.report(k, rates[k][0], rates[k][2], rates[k][1], sigma) for k in range(K)]
+        out = []
+        for k in range(K):
+            est = run.report(k, rates[k][0], rates[k][2], rates[k][1], sigma)
+            # stage two's chords may carry a direction the frame's own flow rejects: say so
+            off = offline_disagreement(log.frames[k], sigma, log.params, rates[k][0],
+                                       rates[k][1], (est.alpha, est.beta))
+            out.append(est if off is None else widened(est, off))
+        return out
 
     def _rates(self, log, progress, stage, warm=None, keep=None, rotations=None, moving=None):
         """``(run, rates)``: a new run with stage one over every frame of ``log``, and each
