@@ -94,20 +94,37 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
     # the damping factors' constant parts, once per dimension
     parts = {dim: (np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
              for dim in {d for _, d in key_dims}}
+    damping = {}  # lam -> the damping factors of every key (lam takes a few values per solve)
+    last = [None, None, None]  # the last try: its linear graph, its step's bytes, its result
+
+    def damping_factors(lam):
+        if lam not in damping:
+            root = np.sqrt(lam)
+            scaled = {dim: root * eye for dim, (eye, _, _) in parts.items()}
+            factors = gtsam.GaussianFactorGraph()
+            for key, dim in key_dims:
+                _, zero, unit = parts[dim]
+                factors.add(gtsam.JacobianFactor(key, scaled[dim], zero, unit))
+            damping[lam] = factors
+        return damping[lam]
 
     def try_step(x, error, linear, lam):
         damped = linear.clone()
-        root = np.sqrt(lam)
-        scaled = {dim: root * eye for dim, (eye, _, _) in parts.items()}
-        for key, dim in key_dims:
-            _, zero, unit = parts[dim]
-            damped.add(gtsam.JacobianFactor(key, scaled[dim], zero, unit))
+        damped.push_back(damping_factors(lam))
         try:
             delta = damped.optimize()
         except RuntimeError:  # indefinite: damp harder
             return None
+        # After a rejected step LM damps ten times harder; while the damping is far below the
+        # system's curvature the step comes out the same to the bit (up to 25 tries in a row
+        # in a chunk's attitude pass), and so would its cost: not evaluated again.
+        step = delta.vector().tobytes()
+        if last[0] is linear and last[1] == step:
+            return last[2]
         candidate = x.retract(delta)
-        return candidate, graph.error(candidate), error - linear.error(delta)
+        result = candidate, graph.error(candidate), error - linear.error(delta)
+        last[:] = linear, step, result
+        return result
 
     return damped_descent(values, graph.error(values), graph.linearize, try_step,
                           params.max_iterations, LM_COST_DECREASE_PER_DIM * float(dims))
