@@ -45,6 +45,15 @@ class PreparedFrame:
         initial guess both need it."""
         return solve_frame(self)
 
+    @cached_property
+    def guesses(self):
+        """``{arguments: (omega_body, t_cam)}``: the frame's initial guesses so far
+        (:func:`vgraph.graph.initial.initial_guess` is a function of the frame and its
+        arguments alone), shared by the chunks that hold the frame
+        (:func:`vgraph.graph.chunked.sub_log`): where two chunks overlap, the later one's
+        chain of guesses soon runs into the earlier one's, and is not searched again."""
+        return {}
+
 
 @dataclass(frozen=True, eq=False)
 class PreparedLog:

@@ -101,8 +101,7 @@ class RateStage:
         if warm is not None and frame.ok and self.keep is not None and self.keep[k]:
             omega0, t0 = (np.asarray(x, float) for x in warm)
         else:
-            omega0, t0 = initial_guess(frame, log, sigma_flow, self.previous,
-                                       first=self.last_direction_k is None, warm=warm)
+            omega0, t0 = self._guess(frame, sigma_flow, warm)
         values.insert(W(k), omega0)
         keys = [W(k)]
         graph.add(chain_start(W(k), omega0, p.initial_rate_sigma) if k == 0
@@ -120,6 +119,18 @@ class RateStage:
             self._add_attitude(k, omega0, graph, values, keys)
         self.previous = (omega0, t0)
         return graph, values, keys
+
+    def _guess(self, frame, sigma_flow, warm):
+        """:func:`~vgraph.graph.initial.initial_guess` of ``frame`` from ``self.previous``,
+        looked up in the frame's ``guesses`` first (an overlapping chunk's, bit for bit)."""
+        first = self.last_direction_k is None
+        key = (b"".join(np.asarray(x, float).tobytes() for x in self.previous), first,
+               None if warm is None else b"".join(np.asarray(x, float).tobytes() for x in warm),
+               float(sigma_flow), self.log.valley_search_deg, self.log.params)
+        if key not in frame.guesses:
+            frame.guesses[key] = initial_guess(frame, self.log, sigma_flow, self.previous,
+                                               first=first, warm=warm)
+        return frame.guesses[key]
 
     def _add_attitude(self, k, omega0, graph, values, keys):
         """Frame ``k``'s attitude key, its kinematics (or the gauge) and the rotations ending
