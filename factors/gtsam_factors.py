@@ -545,6 +545,17 @@ class StackedRatesFoe:
         fn = partial(_rates_foe_frame_residual, meas, self.R, self.whiten)
         return _frame_error(fn, sig, self.kernel, self.k, _Keys((key_w, key_t)), values, H)
 
+    def cost(self, values):
+        """The frames' factors' summed error at ``values``, as ``graph.error`` sums it (to
+        rounding: one sum over every row), their rows and Jacobians cached for the
+        linearisation at ``values`` that may follow; None if a key is missing."""
+        if not self._frames:
+            return 0.0
+        if not self._compute_all(values):
+            return None
+        rows = self._rows[0]
+        return 0.5 * float(rows @ rows)
+
     def _compute_all(self, values):
         """Every frame's rows at ``values`` into the cache; False if a key is missing."""
         if self._stacked is None:
@@ -561,11 +572,15 @@ class StackedRatesFoe:
         except RuntimeError:  # a key not in these values (a solver holding a subset)
             return False
         s_ = self._stacked
-        f = s_["frame_of"]
-        w = (state[:, :3] @ self.R)[f].T  # R^T omega, paper camera axes, per row
-        B = basis.reshape(K, 6)[f].T  # each row's Unit3 basis, (3, 2) row-major
-        rows, row_w, row_t = stacked_rows(s_, self.R, self.whiten, self.kernel, self.k, w,
-                                          state[f, 3:].T, B, True)
+        # per row, as contiguous arrays (a third faster downstream than gathered columns)
+        reps = s_["counts"] + 1
+        w_cam = state[:, :3] @ self.R  # R^T omega, paper camera axes
+        w = [np.repeat(w_cam[:, i], reps) for i in range(3)]
+        t = [np.repeat(state[:, 3 + i], reps) for i in range(3)]
+        basis = basis.reshape(K, 6)  # each frame's Unit3 basis, (3, 2) row-major
+        B = [np.repeat(basis[:, i], reps) for i in range(6)]
+        rows, row_w, row_t = stacked_rows(s_, self.R, self.whiten, self.kernel, self.k, w, t, B,
+                                          True)
         self._rows = (rows, row_w, row_t)
         self._state = [row[:3].tobytes() + row[3:].tobytes() for row in state]
         return True

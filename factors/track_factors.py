@@ -125,6 +125,7 @@ class StackedAttitudeKinematics:
 
     def __init__(self):
         self._steps = []  # (keys, dt)
+        self._sigmas = []  # each step's noise sigma, rad
         self._state = None  # per step: the bytes of the values its cached rows are at
         self._rows = None
 
@@ -132,6 +133,7 @@ class StackedAttitudeKinematics:
         """One step's factor (arguments as :func:`attitude_kinematics_factor`)."""
         index = len(self._steps)
         self._steps.append(((key_Ra, key_Rb, key_wa, key_wb), float(dt)))
+        self._sigmas.append(float(sigma))
         self._state = self._rows = None
         return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(3, float(sigma)),
                                   [key_Ra, key_Rb, key_wa, key_wb], partial(self._error, index))
@@ -153,6 +155,17 @@ class StackedAttitudeKinematics:
             for i in range(4):
                 H[i] = np.asfortranarray(J[i][index])
         return e[index].copy()
+
+    def cost(self, values):
+        """The steps' factors' summed error at ``values``, as ``graph.error`` sums it (to
+        rounding), their rows cached for a linearisation at ``values``; None where
+        :meth:`_compute_all` cannot run."""
+        if not self._steps:
+            return 0.0
+        if not self._compute_all(values):
+            return None
+        e = self._rows[0] / np.array(self._sigmas)[:, None]
+        return 0.5 * float(np.sum(e * e))
 
     def _compute_all(self, values):
         """Every step's error and Jacobians at ``values`` into the cache; False if a key is

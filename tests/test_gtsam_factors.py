@@ -222,6 +222,10 @@ def test_stacked_frames_linearise_as_frame_factors(kernel, whiten):
     moved = gtsam.Values(values)
     moved.update(W(2), values.atVector(W(2)) + 0.01)  # one frame moved: the cache is stale
     check(moved, keys)
+    # the summed error without the callbacks, then a linearisation from the rows it cached
+    np.testing.assert_allclose(stacked.cost(values), _graph(alone).error(values), rtol=1e-12)
+    np.testing.assert_allclose(_hessian(ours, keys, values), _hessian(alone, keys, values),
+                               rtol=1e-9, atol=1e-9)
     # a Values holding frame 1 alone: that frame computed by itself
     one = gtsam.Values()
     one.insert(W(1), values.atVector(W(1)))

@@ -144,3 +144,32 @@ def test_frame_solved_alone_in_numpy_matches_the_gtsam_graph():
     np.testing.assert_allclose(ours_t, theirs_t if ours_t @ theirs_t > 0 else -theirs_t,
                                atol=1e-10)
     assert np.linalg.norm(ours_w - omega) < 0.01  # and it did solve the frame
+
+
+def test_stage_ones_fast_cost_is_its_graphs_error():
+    """RateStage.cost (the stacked factors' one pass each, the rest by GTSAM) == graph.error
+    of every factor the stage made, with attitude keys, at its start and elsewhere; the LM
+    driver given it stops at the same values."""
+    from vgraph.datasets.synthetic import make_synthetic_log
+    from vgraph.flow import log_flows
+    from vgraph.graph.prepare import prepare_log
+    from vgraph.graph.rates import RateStage
+
+    log = make_synthetic_log(n_frames=12, n_points=60, noise_px=0.5, seed=3)
+    prepared = prepare_log(log_flows(log), log.camera, GraphParameters())
+    stage = RateStage(prepared, rotations={}, stacked=True)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for k in range(len(prepared.frames)):
+        g, v, _ = stage.frame(k, prepared.sigma_flow)
+        graph.push_back(g)
+        values.insert(v)
+    rng = np.random.default_rng(0)
+    delta = gtsam.VectorValues()
+    for key in values.keys():
+        delta.insert(key, rng.normal(scale=1e-3, size=len(values.zeroVectors().at(key))))
+    for v in (values, values.retract(delta)):
+        np.testing.assert_allclose(stage.cost(v), graph.error(v), rtol=1e-12)
+    params = GraphParameters()
+    plain = levenberg_marquardt(graph, values, params)
+    fast = levenberg_marquardt(graph, values, params, cost=stage.cost)
+    np.testing.assert_allclose(graph.error(fast), graph.error(plain), rtol=1e-12)

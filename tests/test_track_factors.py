@@ -84,6 +84,11 @@ def test_stacked_kinematics_match_the_factor_and_numerical_derivatives():
                                        rtol=1e-9, atol=1e-12)
             Ja, Jb = a.linearize(values).jacobian()[0], b.linearize(values).jacobian()[0]
             np.testing.assert_allclose(Jb, Ja, rtol=1e-8, atol=1e-9)
+    # the summed error without the callbacks, as the factors' graph sums it
+    plain_graph = gtsam.NonlinearFactorGraph()
+    for a in plain:
+        plain_graph.add(a)
+    np.testing.assert_allclose(stacked.cost(values), plain_graph.error(values), rtol=1e-9)
     m = 2
     xs = [values.atRot3(100 + m), values.atRot3(101 + m), values.atVector(200 + m),
           values.atVector(201 + m)]

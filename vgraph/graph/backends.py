@@ -73,7 +73,7 @@ def damped_descent(x, error, linearize, try_step, max_iterations, absolute_tol):
     return x
 
 
-def levenberg_marquardt(graph, values, params, free_dims=None):
+def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
     """``gtsam.Values`` minimising ``graph`` from ``values`` (at most ``params.max_iterations``).
 
     GTSAM's Levenberg-Marquardt (damping ``lambda I``, its default schedule), driven from
@@ -87,8 +87,11 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
     unknown), and past them LM only crawls along the weak-parallax frames' valleys.
     ``free_dims``: the dimensions that start away from their optimum, if fewer than all (a
     warm start where a few frames changed): the gain asked of a step is theirs, not the
-    whole log's, or LM would stop before moving them.
+    whole log's, or LM would stop before moving them. ``cost``: ``cost(values) -> float or
+    None``, ``graph.error(values)`` computed faster (None: ask ``graph.error``).
     """
+    error_of = graph.error if cost is None else (
+        lambda v: _first_not_none(cost(v), graph.error, v))
     dims = values.dim() if free_dims is None else min(int(free_dims), values.dim())
     key_dims = _dims(values)
     # the damping factors' constant parts, once per dimension
@@ -122,12 +125,16 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
         if last[0] is linear and last[1] == step:
             return last[2]
         candidate = x.retract(delta)
-        result = candidate, graph.error(candidate), error - linear.error(delta)
+        result = candidate, error_of(candidate), error - linear.error(delta)
         last[:] = linear, step, result
         return result
 
-    return damped_descent(values, graph.error(values), graph.linearize, try_step,
+    return damped_descent(values, error_of(values), graph.linearize, try_step,
                           params.max_iterations, LM_COST_DECREASE_PER_DIM * float(dims))
+
+
+def _first_not_none(value, fallback, *args):
+    return fallback(*args) if value is None else value
 
 
 def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
@@ -208,6 +215,9 @@ class BatchBackend:
         self._marginals = None
         #: Dimensions that start away from their optimum (None: all), for the stopping rule.
         self.free_dims = None
+        #: ``cost(values)``: the graph's error computed faster, or None
+        #: (:func:`levenberg_marquardt`).
+        self.cost = None
 
     def add(self, graph, values, keys, t_s):
         self.graph.push_back(graph)
@@ -217,7 +227,7 @@ class BatchBackend:
     def estimate(self):
         if self._result is None:
             self._result = levenberg_marquardt(self.graph, self.values, self.params,
-                                               self.free_dims)
+                                               self.free_dims, self.cost)
         return self._result
 
     def marginal(self, key, n):

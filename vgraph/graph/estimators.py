@@ -85,6 +85,8 @@ class TwoStageRun:
         self.log = log
         self.rates = RateStage(log, warm, keep, rotations,
                                stacked=not rate_backend.incremental)
+        if not rate_backend.incremental:
+            rate_backend.cost = self.rates.cost  # the stacked factors without their callbacks
         self.angles = WindAngleStage(log)
         self.rate_backend, self.angle_backend = rate_backend, angle_backend
         #: Chords measured so far, by the pair's last frame.
