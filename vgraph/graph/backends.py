@@ -161,9 +161,17 @@ def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
     The last point accepted (``x0`` if no step lowers the cost).
     """
     eye = np.eye(dim)
+    # Rows and Jacobian of the last point asked for: a step's candidate is evaluated with its
+    # Jacobian, which the linearisation at it then reuses once the step is taken (most are).
+    last = [None, None, None]
+
+    def rows_at(x):
+        if last[0] is not x:
+            last[:] = (x, *rows_fn(x, True))
+        return last[1], last[2]
 
     def linearize(x):
-        r, J = rows_fn(x, True)
+        r, J = rows_at(x)
         return r, J, J.T @ J, J.T @ r
 
     def try_step(x, error, model, lam):
@@ -175,11 +183,11 @@ def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
         if not np.all(np.isfinite(delta)):
             return None
         candidate = retract(x, delta)
-        new_r, _ = rows_fn(candidate, False)
+        new_r, _ = rows_at(candidate)
         predicted = error - 0.5 * float((r + J @ delta) @ (r + J @ delta))
         return candidate, 0.5 * float(new_r @ new_r), predicted
 
-    r0, _ = rows_fn(x0, False)
+    r0, _ = rows_at(x0)
     return damped_descent(x0, 0.5 * float(r0 @ r0), linearize, try_step, max_iterations,
                           LM_COST_DECREASE_PER_DIM * float(dim))
 
