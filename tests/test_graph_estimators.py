@@ -302,8 +302,9 @@ def test_valley_search_only_on_weak_parallax(monkeypatch):
     near, *_ = _flows(cam, n_frames=3, n_features=60, sigma_px=0.5, seed=7)
     far, *_ = _flows(cam, n_frames=3, n_features=60, sigma_px=0.5, seed=7, depth_m=(1e3, 4e3))
     calls = []
-    refine = initial.refined_guess
-    monkeypatch.setattr(initial, "refined_guess", lambda *a: calls.append(1) or refine(*a))
+    refine = initial.refined_guesses
+    monkeypatch.setattr(initial, "refined_guesses",
+                        lambda *a: calls.extend(a[-1]) or refine(*a))  # one per start
     for flows, weak in ((near, False), (far, True)):
         setup = prepare_log(flows, cam, GraphParameters(pixel_noise_px=0.5))
         assert setup.valley_search_deg == DEFAULT_VALLEY_SEARCH_DEG

@@ -131,6 +131,13 @@ def test_frame_solved_alone_in_numpy_matches_the_gtsam_graph():
     omega0 = omega + np.array([0.05, -0.04, 0.03])
     t0 = R_bp.T @ frames.velocity_direction_from_wind_angles(0.2, 0.05)
     ours_w, ours_t = initial.refined_guess(frame, 0.003, params, omega0, t0)
+    # the solves of several starts run together: each the same bytes as alone
+    starts = [t0, R_bp.T @ frames.velocity_direction_from_wind_angles(-0.1, 0.0),
+              R_bp.T @ frames.velocity_direction_from_wind_angles(0.4, 0.2)]
+    together = initial.refined_guesses(frame, 0.003, params, omega0, starts)
+    for start, (w, t) in zip(starts, together):
+        alone_w, alone_t = initial.refined_guess(frame, 0.003, params, omega0, start)
+        assert w.tobytes() == alone_w.tobytes() and t.tobytes() == alone_t.tobytes()
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     graph.add(gf.rates_foe_frame_factor(W(0), T(0), mu, nu, mu_dot, nu_dot, R_bp, 0.003,
                                         params.robust_kernel, params.robust_threshold))

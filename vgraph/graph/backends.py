@@ -192,6 +192,73 @@ def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
                           LM_COST_DECREASE_PER_DIM * float(dim))
 
 
+def _dense_descent(x0, retract, dim, max_iterations):
+    """:func:`dense_levenberg_marquardt`'s descent as a generator: yields each point whose rows
+    and Jacobian it needs and is sent them back as ``(r, J)``; returns the last point accepted.
+    The same arithmetic and decisions as :func:`damped_descent` driving that function."""
+    eye = np.eye(dim)
+    absolute_tol = LM_COST_DECREASE_PER_DIM * float(dim)
+    r, J = yield x0
+    x, error = x0, 0.5 * float(r @ r)
+    lam = LM_LAMBDA_INITIAL
+    for _ in range(int(max_iterations)):
+        JtJ, g = J.T @ J, J.T @ r
+        while True:
+            try:
+                delta = -np.linalg.solve(JtJ + lam * eye, g)
+            except np.linalg.LinAlgError:  # indefinite: damp harder
+                delta = None
+            if delta is not None and np.all(np.isfinite(delta)):
+                candidate = retract(x, delta)
+                new_r, new_J = yield candidate
+                new_error = 0.5 * float(new_r @ new_r)
+                predicted = error - 0.5 * float((r + J @ delta) @ (r + J @ delta))
+                if predicted > 0 and (error - new_error) / predicted > LM_MIN_MODEL_FIDELITY:
+                    lam = lam / LM_LAMBDA_FACTOR
+                    break
+            lam *= LM_LAMBDA_FACTOR
+            if lam > LM_LAMBDA_MAX:
+                return x  # no step lowers the cost: at the minimum
+        decrease = error - new_error
+        x, error, r, J = candidate, new_error, new_r, new_J
+        if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
+            break
+    return x
+
+
+def dense_levenberg_marquardt_many(rows_many, x0s, retract, dim, max_iterations):
+    """:func:`dense_levenberg_marquardt` of several problems at once, each ending where it
+    would alone (the same bytes), their points evaluated together.
+
+    Parameters
+    ----------
+    rows_many : callable
+        ``rows_many([(p, x), ...]) -> [(r, J), ...]``: problem ``p``'s whitened rows and their
+        Jacobian (len(r), dim) at ``x``, for every pair asked (one numpy pass over them all).
+    x0s : sequence
+        Each problem's starting point.
+    retract, dim, max_iterations
+        As :func:`dense_levenberg_marquardt`, common to the problems.
+
+    Returns
+    -------
+    list
+        Each problem's last point accepted.
+    """
+    runs = [_dense_descent(x0, retract, dim, max_iterations) for x0 in x0s]
+    asked = {p: next(run) for p, run in enumerate(runs)}
+    out = [None] * len(runs)
+    while asked:
+        pending = sorted(asked.items())
+        asked = {}
+        for (p, _), rows in zip(pending, rows_many(pending)):
+            try:
+                asked[p] = runs[p].send(rows)
+            except StopIteration as stop:
+                out[p] = stop.value
+    return out
+
+
 def covariance(cov_fn, key, n):
     """``cov_fn(key)`` as an n x n array, NaN if ``cov_fn`` is None or GTSAM cannot give it."""
     if cov_fn is None:

@@ -13,7 +13,7 @@ from vgraph.factors.foe_residual import expands, foe_residual, translational_flo
 from vgraph.factors.frames import velocity_direction_from_wind_angles, wind_angles_from_velocity
 from vgraph.frame import solve_j3_rates
 
-from .backends import dense_levenberg_marquardt
+from .backends import dense_levenberg_marquardt, dense_levenberg_marquardt_many
 from .parameters import REFINE_MEDIAN_LOSS, VALLEY_SEARCH_MAX_SNR
 
 
@@ -104,6 +104,62 @@ def refined_guess(frame, sigma_flow, params, omega0, t0):
     return omega, t
 
 
+def refined_guesses(frame, sigma_flow, params, omega0, starts):
+    """:func:`refined_guess` of the frame from ``omega0`` and each direction of ``starts``, the
+    solves run together (:func:`~vgraph.graph.backends.dense_levenberg_marquardt_many`: each
+    step's rows of every solve in one numpy pass); the same bytes as one call each.
+
+    Returns
+    -------
+    list of (omega_body, t_cam)
+        One per start, in order.
+    """
+    f, R = frame.flow, frame.R_body_paper
+    meas, sig = (f.mu, f.nu, f.mu_dot, f.nu_dot), np.full(len(f), sigma_flow)
+    rows_of = {}  # the features stacked once per number of solves evaluated together
+    omega0 = np.asarray(omega0, float)
+    prior_sigma = float(params.initial_rate_sigma)
+    kernel, k = params.robust_kernel, params.robust_threshold
+    prior_J = np.hstack([np.eye(3) / prior_sigma, np.zeros((3, 2))])
+
+    def rows_many(asked):
+        n = len(asked)
+        if n not in rows_of:
+            rows_of[n] = gf.stacked_features([meas] * n, [sig] * n)
+        s_ = rows_of[n]
+        state = np.empty((n, 12))  # per solve: R^T omega, t, the Unit3 basis (row-major)
+        for m, (_, (omega, unit)) in enumerate(asked):
+            Hd = np.zeros((3, 2), order="F")
+            state[m, 3:6] = unit.point3(Hd)
+            state[m, :3] = R.T @ omega
+            state[m, 6:] = Hd.reshape(6)
+        # one solve: its numbers as they are; more: repeated per row (the same products)
+        cols = state[0] if n == 1 else np.repeat(state, s_["counts"] + 1, axis=0).T
+        r, J_w, J_t = gf.stacked_rows(s_, R, True, kernel, k, cols[:3], cols[3:6], cols[6:],
+                                      True)
+        out = []
+        for m, (_, (omega, _)) in enumerate(asked):
+            a = s_["starts"][m]
+            b = a + s_["counts"][m] + 1
+            out.append((np.concatenate([r[a:b], (omega - omega0) / prior_sigma]),
+                        np.vstack([np.hstack([J_w[a:b], J_t[a:b]]), prior_J])))
+        return out
+
+    def retract(x, delta):
+        return x[0] + delta[:3], x[1].retract(delta[3:])
+
+    solved = dense_levenberg_marquardt_many(rows_many, [(omega0, gtsam.Unit3(t0))
+                                                        for t0 in starts],
+                                            retract, 5, params.max_iterations)
+    out = []
+    for omega, unit in solved:
+        t = unit.point3()
+        if not expands(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega, t):
+            t = -t  # the mirror solution of Eq. 38
+        out.append((omega, t))
+    return out
+
+
 def valley_candidates(frame, log, sigma_flow, omega, t):
     """The frame solved alone from ``t`` pitched by +-``log.valley_search_deg`` (alpha changed).
 
@@ -127,9 +183,8 @@ def valley_candidates(frame, log, sigma_flow, omega, t):
         return []  # strong parallax: one valley; a frame's far minima are outliers' doing
     out = []
     alpha, beta = wind_angles_of_direction(t, R)
-    for sign in (1.0, -1.0):
-        start = R.T @ direction_of_wind_angles((alpha + sign * step, beta))
-        w, t_alt = refined_guess(frame, sigma_flow, log.params, omega, start)
+    starts = [R.T @ direction_of_wind_angles((alpha + sign * step, beta)) for sign in (1.0, -1.0)]
+    for w, t_alt in refined_guesses(frame, sigma_flow, log.params, omega, starts):
         if np.cos(2.0 * step) <= np.dot(t_alt, t) <= np.cos(0.5 * step):
             out.append((w, t_alt))
     return out
