@@ -26,6 +26,10 @@ LM_LAMBDA_INITIAL, LM_LAMBDA_FACTOR, LM_LAMBDA_MAX = 1e-5, 10.0, 1e5
 LM_MIN_MODEL_FIDELITY = 1e-3
 
 
+#: How many values of lambda :func:`levenberg_marquardt` keeps the damping factors of.
+DAMPING_CACHE = 4
+
+
 def _dims(values):
     """(key, tangent dimension) of every key of ``values``."""
     zero = values.zeroVectors()
@@ -97,7 +101,8 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
     # the damping factors' constant parts, once per dimension
     parts = {dim: (np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
              for dim in {d for _, d in key_dims}}
-    damping = {}  # lam -> the damping factors of every key (lam takes a few values per solve)
+    # lam -> the damping factors of every key, for the last few lam (it moves a decade a try)
+    damping = {}
     last = [None, None, None]  # the last try: its linear graph, its step's bytes, its result
 
     def damping_factors(lam):
@@ -109,6 +114,8 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
                 _, zero, unit = parts[dim]
                 factors.add(gtsam.JacobianFactor(key, scaled[dim], zero, unit))
             damping[lam] = factors
+            if len(damping) > DAMPING_CACHE:
+                del damping[next(iter(damping))]  # the oldest: each holds a factor per key
         return damping[lam]
 
     def try_step(x, error, linear, lam):
