@@ -82,8 +82,9 @@ class RateStage:
                                            p.robust_threshold, p.whitened)
                         if stacked and p.layout == "frame" else None)
         self.stacked_steps = tf.StackedAttitudeKinematics() if stacked else None
-        #: Every factor made so far but the stacked ones (:meth:`cost`).
-        self.rest = gtsam.NonlinearFactorGraph()
+        #: With ``stacked``, every factor made so far but the stacked ones (:meth:`cost`; an
+        #: incremental solver's old factors are not kept).
+        self.rest = gtsam.NonlinearFactorGraph() if stacked else None
         self.warm, self.keep = warm, keep
         self.rotations = rotations
         self._attitude = None  # (R, omega) of the last frame added, with attitude keys
@@ -106,34 +107,34 @@ class RateStage:
             omega0, t0 = self._guess(frame, sigma_flow, warm)
         values.insert(W(k), omega0)
         keys = [W(k)]
-        rest = self.rest
-        for g in (graph, rest):
-            g.add(chain_start(W(k), omega0, p.initial_rate_sigma) if k == 0
+        self._add(graph, chain_start(W(k), omega0, p.initial_rate_sigma) if k == 0
                   else rate_walk(k, log))
         if frame.ok:
             values.insert(T(k), gtsam.Unit3(t0))
             keys.append(T(k))
             for factor in rates_factors(frame, p, sigma_flow, t0, self.stacked):
-                graph.add(factor)
-                if self.stacked is None:
-                    rest.add(factor)
+                self._add(graph, factor, stacked=self.stacked is not None)
             j = self.last_direction_k
             if j is not None and frame.t_s - log.frames[j].t_s < max_direction_gap_s:
-                factor = direction_walk(j, k, log)
-                graph.add(factor)
-                rest.add(factor)
+                self._add(graph, direction_walk(j, k, log))
             self.last_direction_k = k
         if self.rotations is not None:
             self._add_attitude(k, omega0, graph, values, keys)
         self.previous = (omega0, t0)
         return graph, values, keys
 
+    def _add(self, graph, factor, stacked=False):
+        """``factor`` into ``graph``, and into :attr:`rest` unless a stacked one makes it."""
+        graph.add(factor)
+        if self.rest is not None and not stacked:
+            self.rest.add(factor)
+
     def cost(self, values):
         """The summed error at ``values`` of every factor :meth:`frame` has made, as
         ``graph.error`` of them gives it to rounding: the stacked factors' from their one
         numpy pass each (filling their caches for a linearisation at ``values``), without a
         Python callback per factor; None where a stacked pass cannot run (then
-        ``graph.error``)."""
+        ``graph.error``); only with ``stacked``."""
         total = self.rest.error(values)
         for stacked in (self.stacked, self.stacked_steps):
             if stacked is not None:
@@ -160,20 +161,17 @@ class RateStage:
         at it."""
         if k == 0:
             R0 = np.eye(3)
-            graph.add(gauge_prior(0))
-            self.rest.add(graph.at(graph.size() - 1))
+            self._add(graph, gauge_prior(0))
         else:
             R_prev, omega_prev = self._attitude
             dt = float(self.log.dt_s[k])
             R0 = next_attitude(R_prev, omega_prev, omega0, dt)
-            graph.add(attitude_step(k, dt, self.log.params.rate_psd, self.stacked_steps))
-            if self.stacked_steps is None:
-                self.rest.add(graph.at(graph.size() - 1))
+            self._add(graph, attitude_step(k, dt, self.log.params.rate_psd, self.stacked_steps),
+                      stacked=self.stacked_steps is not None)
         values.insert(RKEY(k), gtsam.Rot3(R0))
         keys.append(RKEY(k))
         for factor in self.rotations.get(k, ()):
-            graph.add(factor)
-            self.rest.add(factor)
+            self._add(graph, factor)
         self._attitude = (R0, np.asarray(omega0, float))
 
     def update_previous(self, omega_body, t_cam):
