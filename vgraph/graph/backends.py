@@ -26,6 +26,10 @@ LM_LAMBDA_INITIAL, LM_LAMBDA_FACTOR, LM_LAMBDA_MAX = 1e-5, 10.0, 1e5
 LM_MIN_MODEL_FIDELITY = 1e-3
 
 
+#: How many values of lambda :func:`levenberg_marquardt` keeps the damping factors of.
+DAMPING_CACHE = 4
+
+
 def _dims(values):
     """(key, tangent dimension) of every key of ``values``."""
     zero = values.zeroVectors()
@@ -73,7 +77,7 @@ def damped_descent(x, error, linearize, try_step, max_iterations, absolute_tol):
     return x
 
 
-def levenberg_marquardt(graph, values, params, free_dims=None):
+def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
     """``gtsam.Values`` minimising ``graph`` from ``values`` (at most ``params.max_iterations``).
 
     GTSAM's Levenberg-Marquardt (damping ``lambda I``, its default schedule), driven from
@@ -87,30 +91,57 @@ def levenberg_marquardt(graph, values, params, free_dims=None):
     unknown), and past them LM only crawls along the weak-parallax frames' valleys.
     ``free_dims``: the dimensions that start away from their optimum, if fewer than all (a
     warm start where a few frames changed): the gain asked of a step is theirs, not the
-    whole log's, or LM would stop before moving them.
+    whole log's, or LM would stop before moving them. ``cost``: ``cost(values) -> float or
+    None``, ``graph.error(values)`` computed faster (None: ask ``graph.error``).
     """
+    error_of = graph.error if cost is None else (
+        lambda v: _first_not_none(cost(v), graph.error, v))
     dims = values.dim() if free_dims is None else min(int(free_dims), values.dim())
     key_dims = _dims(values)
     # the damping factors' constant parts, once per dimension
     parts = {dim: (np.eye(dim), np.zeros(dim), gtsam.noiseModel.Unit.Create(dim))
              for dim in {d for _, d in key_dims}}
+    # lam -> the damping factors of every key, for the last few lam (it moves a decade a try)
+    damping = {}
+    last = [None, None, None]  # the last try: its linear graph, its step's bytes, its result
+
+    def damping_factors(lam):
+        if lam not in damping:
+            root = np.sqrt(lam)
+            scaled = {dim: root * eye for dim, (eye, _, _) in parts.items()}
+            factors = gtsam.GaussianFactorGraph()
+            for key, dim in key_dims:
+                _, zero, unit = parts[dim]
+                factors.add(gtsam.JacobianFactor(key, scaled[dim], zero, unit))
+            damping[lam] = factors
+            if len(damping) > DAMPING_CACHE:
+                del damping[next(iter(damping))]  # the oldest: each holds a factor per key
+        return damping[lam]
 
     def try_step(x, error, linear, lam):
         damped = linear.clone()
-        root = np.sqrt(lam)
-        scaled = {dim: root * eye for dim, (eye, _, _) in parts.items()}
-        for key, dim in key_dims:
-            _, zero, unit = parts[dim]
-            damped.add(gtsam.JacobianFactor(key, scaled[dim], zero, unit))
+        damped.push_back(damping_factors(lam))
         try:
             delta = damped.optimize()
         except RuntimeError:  # indefinite: damp harder
             return None
+        # After a rejected step LM damps ten times harder; while the damping is far below the
+        # system's curvature the step comes out the same to the bit (up to 25 tries in a row
+        # in a chunk's attitude pass), and so would its cost: not evaluated again.
+        step = delta.vector().tobytes()
+        if last[0] is linear and last[1] == step:
+            return last[2]
         candidate = x.retract(delta)
-        return candidate, graph.error(candidate), error - linear.error(delta)
+        result = candidate, error_of(candidate), error - linear.error(delta)
+        last[:] = linear, step, result
+        return result
 
-    return damped_descent(values, graph.error(values), graph.linearize, try_step,
+    return damped_descent(values, error_of(values), graph.linearize, try_step,
                           params.max_iterations, LM_COST_DECREASE_PER_DIM * float(dims))
+
+
+def _first_not_none(value, fallback, *args):
+    return fallback(*args) if value is None else value
 
 
 def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
@@ -137,9 +168,17 @@ def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
     The last point accepted (``x0`` if no step lowers the cost).
     """
     eye = np.eye(dim)
+    # Rows and Jacobian of the last point asked for: a step's candidate is evaluated with its
+    # Jacobian, which the linearisation at it then reuses once the step is taken (most are).
+    last = [None, None, None]
+
+    def rows_at(x):
+        if last[0] is not x:
+            last[:] = (x, *rows_fn(x, True))
+        return last[1], last[2]
 
     def linearize(x):
-        r, J = rows_fn(x, True)
+        r, J = rows_at(x)
         return r, J, J.T @ J, J.T @ r
 
     def try_step(x, error, model, lam):
@@ -151,13 +190,80 @@ def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
         if not np.all(np.isfinite(delta)):
             return None
         candidate = retract(x, delta)
-        new_r, _ = rows_fn(candidate, False)
+        new_r, _ = rows_at(candidate)
         predicted = error - 0.5 * float((r + J @ delta) @ (r + J @ delta))
         return candidate, 0.5 * float(new_r @ new_r), predicted
 
-    r0, _ = rows_fn(x0, False)
+    r0, _ = rows_at(x0)
     return damped_descent(x0, 0.5 * float(r0 @ r0), linearize, try_step, max_iterations,
                           LM_COST_DECREASE_PER_DIM * float(dim))
+
+
+def _dense_descent(x0, retract, dim, max_iterations):
+    """:func:`dense_levenberg_marquardt`'s descent as a generator: yields each point whose rows
+    and Jacobian it needs and is sent them back as ``(r, J)``; returns the last point accepted.
+    The same arithmetic and decisions as :func:`damped_descent` driving that function."""
+    eye = np.eye(dim)
+    absolute_tol = LM_COST_DECREASE_PER_DIM * float(dim)
+    r, J = yield x0
+    x, error = x0, 0.5 * float(r @ r)
+    lam = LM_LAMBDA_INITIAL
+    for _ in range(int(max_iterations)):
+        JtJ, g = J.T @ J, J.T @ r
+        while True:
+            try:
+                delta = -np.linalg.solve(JtJ + lam * eye, g)
+            except np.linalg.LinAlgError:  # indefinite: damp harder
+                delta = None
+            if delta is not None and np.all(np.isfinite(delta)):
+                candidate = retract(x, delta)
+                new_r, new_J = yield candidate
+                new_error = 0.5 * float(new_r @ new_r)
+                predicted = error - 0.5 * float((r + J @ delta) @ (r + J @ delta))
+                if predicted > 0 and (error - new_error) / predicted > LM_MIN_MODEL_FIDELITY:
+                    lam = lam / LM_LAMBDA_FACTOR
+                    break
+            lam *= LM_LAMBDA_FACTOR
+            if lam > LM_LAMBDA_MAX:
+                return x  # no step lowers the cost: at the minimum
+        decrease = error - new_error
+        x, error, r, J = candidate, new_error, new_r, new_J
+        if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
+            break
+    return x
+
+
+def dense_levenberg_marquardt_many(rows_many, x0s, retract, dim, max_iterations):
+    """:func:`dense_levenberg_marquardt` of several problems at once, each ending where it
+    would alone (the same bytes), their points evaluated together.
+
+    Parameters
+    ----------
+    rows_many : callable
+        ``rows_many([(p, x), ...]) -> [(r, J), ...]``: problem ``p``'s whitened rows and their
+        Jacobian (len(r), dim) at ``x``, for every pair asked (one numpy pass over them all).
+    x0s : sequence
+        Each problem's starting point.
+    retract, dim, max_iterations
+        As :func:`dense_levenberg_marquardt`, common to the problems.
+
+    Returns
+    -------
+    list
+        Each problem's last point accepted.
+    """
+    runs = [_dense_descent(x0, retract, dim, max_iterations) for x0 in x0s]
+    asked = {p: next(run) for p, run in enumerate(runs)}
+    out = [None] * len(runs)
+    while asked:
+        pending = sorted(asked.items())
+        asked = {}
+        for (p, _), rows in zip(pending, rows_many(pending)):
+            try:
+                asked[p] = runs[p].send(rows)
+            except StopIteration as stop:
+                out[p] = stop.value
+    return out
 
 
 def covariance(cov_fn, key, n):
@@ -191,6 +297,9 @@ class BatchBackend:
         self._marginals = None
         #: Dimensions that start away from their optimum (None: all), for the stopping rule.
         self.free_dims = None
+        #: ``cost(values)``: the graph's error computed faster, or None
+        #: (:func:`levenberg_marquardt`).
+        self.cost = None
 
     def add(self, graph, values, keys, t_s):
         self.graph.push_back(graph)
@@ -200,7 +309,7 @@ class BatchBackend:
     def estimate(self):
         if self._result is None:
             self._result = levenberg_marquardt(self.graph, self.values, self.params,
-                                               self.free_dims)
+                                               self.free_dims, self.cost)
         return self._result
 
     def marginal(self, key, n):

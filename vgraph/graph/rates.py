@@ -82,6 +82,9 @@ class RateStage:
                                            p.robust_threshold, p.whitened)
                         if stacked and p.layout == "frame" else None)
         self.stacked_steps = tf.StackedAttitudeKinematics() if stacked else None
+        #: With ``stacked``, every factor made so far but the stacked ones (:meth:`cost`; an
+        #: incremental solver's old factors are not kept).
+        self.rest = gtsam.NonlinearFactorGraph() if stacked else None
         self.warm, self.keep = warm, keep
         self.rotations = rotations
         self._attitude = None  # (R, omega) of the last frame added, with attitude keys
@@ -101,41 +104,74 @@ class RateStage:
         if warm is not None and frame.ok and self.keep is not None and self.keep[k]:
             omega0, t0 = (np.asarray(x, float) for x in warm)
         else:
-            omega0, t0 = initial_guess(frame, log, sigma_flow, self.previous,
-                                       first=self.last_direction_k is None, warm=warm)
+            omega0, t0 = self._guess(frame, sigma_flow, warm)
         values.insert(W(k), omega0)
         keys = [W(k)]
-        graph.add(chain_start(W(k), omega0, p.initial_rate_sigma) if k == 0
+        self._add(graph, chain_start(W(k), omega0, p.initial_rate_sigma) if k == 0
                   else rate_walk(k, log))
         if frame.ok:
             values.insert(T(k), gtsam.Unit3(t0))
             keys.append(T(k))
             for factor in rates_factors(frame, p, sigma_flow, t0, self.stacked):
-                graph.add(factor)
+                self._add(graph, factor, stacked=self.stacked is not None)
             j = self.last_direction_k
             if j is not None and frame.t_s - log.frames[j].t_s < max_direction_gap_s:
-                graph.add(direction_walk(j, k, log))
+                self._add(graph, direction_walk(j, k, log))
             self.last_direction_k = k
         if self.rotations is not None:
             self._add_attitude(k, omega0, graph, values, keys)
         self.previous = (omega0, t0)
         return graph, values, keys
 
+    def _add(self, graph, factor, stacked=False):
+        """``factor`` into ``graph``, and into :attr:`rest` unless a stacked one makes it."""
+        graph.add(factor)
+        if self.rest is not None and not stacked:
+            self.rest.add(factor)
+
+    def cost(self, values):
+        """The summed error at ``values`` of every factor :meth:`frame` has made, as
+        ``graph.error`` of them gives it to rounding: the stacked factors' from their one
+        numpy pass each (filling their caches for a linearisation at ``values``), without a
+        Python callback per factor; None where a stacked pass cannot run (then
+        ``graph.error``); only with ``stacked``."""
+        total = self.rest.error(values)
+        for stacked in (self.stacked, self.stacked_steps):
+            if stacked is not None:
+                part = stacked.cost(values)
+                if part is None:
+                    return None
+                total += part
+        return total
+
+    def _guess(self, frame, sigma_flow, warm):
+        """:func:`~vgraph.graph.initial.initial_guess` of ``frame`` from ``self.previous``,
+        looked up in the frame's ``guesses`` first (an overlapping chunk's, bit for bit)."""
+        first = self.last_direction_k is None
+        key = (b"".join(np.asarray(x, float).tobytes() for x in self.previous), first,
+               None if warm is None else b"".join(np.asarray(x, float).tobytes() for x in warm),
+               float(sigma_flow), self.log.valley_search_deg, self.log.params)
+        if key not in frame.guesses:
+            frame.guesses[key] = initial_guess(frame, self.log, sigma_flow, self.previous,
+                                               first=first, warm=warm)
+        return frame.guesses[key]
+
     def _add_attitude(self, k, omega0, graph, values, keys):
         """Frame ``k``'s attitude key, its kinematics (or the gauge) and the rotations ending
         at it."""
         if k == 0:
             R0 = np.eye(3)
-            graph.add(gauge_prior(0))
+            self._add(graph, gauge_prior(0))
         else:
             R_prev, omega_prev = self._attitude
             dt = float(self.log.dt_s[k])
             R0 = next_attitude(R_prev, omega_prev, omega0, dt)
-            graph.add(attitude_step(k, dt, self.log.params.rate_psd, self.stacked_steps))
+            self._add(graph, attitude_step(k, dt, self.log.params.rate_psd, self.stacked_steps),
+                      stacked=self.stacked_steps is not None)
         values.insert(RKEY(k), gtsam.Rot3(R0))
         keys.append(RKEY(k))
         for factor in self.rotations.get(k, ()):
-            graph.add(factor)
+            self._add(graph, factor)
         self._attitude = (R0, np.asarray(omega0, float))
 
     def update_previous(self, omega_body, t_cam):
