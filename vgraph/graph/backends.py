@@ -36,18 +36,23 @@ def _dims(values):
     return [(key, len(zero.at(key))) for key in values.keys()]
 
 
-def damped_descent(x, error, linearize, try_step, max_iterations, absolute_tol):
-    """Levenberg-Marquardt's damping schedule (GTSAM's defaults), for both drivers below.
+def damped_descent(x, evaluation, cost, linearize, propose, max_iterations, absolute_tol):
+    """Levenberg-Marquardt's damping schedule (GTSAM's defaults), for every driver below, as a
+    generator: it yields each candidate whose evaluation it needs and is sent that back
+    (:func:`run_descent` drives one; :func:`dense_levenberg_marquardt_many` several together).
 
     Parameters
     ----------
-    x, error
-        The starting point and its cost.
+    x, evaluation
+        The starting point and its evaluation (whatever ``cost`` and ``linearize`` read).
+    cost : callable
+        ``cost(evaluation) -> float``.
     linearize : callable
-        ``linearize(x) -> model``: what ``try_step`` needs of the problem at ``x``.
-    try_step : callable
-        ``try_step(x, error, model, lam) -> (candidate, new_error, predicted_decrease)``, or
-        None where the system damped by ``lam`` cannot be solved.
+        ``linearize(x, evaluation) -> model``: what ``propose`` needs of the problem at ``x``.
+    propose : callable
+        ``propose(x, error, model, lam) -> (candidate, predicted_decrease, evaluation or
+        None)``, or None where the system damped by ``lam`` cannot be solved; an evaluation
+        already known (the same step again) spares the yield.
     max_iterations : int
     absolute_tol : float
         A step gaining less than this (or :data:`LM_RELATIVE_ERROR_TOL` of the cost) is the
@@ -55,15 +60,19 @@ def damped_descent(x, error, linearize, try_step, max_iterations, absolute_tol):
 
     Returns
     -------
-    The last point accepted (``x`` if no step lowers the cost).
+    The last point accepted (``x`` if no step lowers the cost), as the generator's value.
     """
+    error = cost(evaluation)
     lam = LM_LAMBDA_INITIAL
     for _ in range(int(max_iterations)):
-        model = linearize(x)
+        model = linearize(x, evaluation)
         while True:
-            step = try_step(x, error, model, lam)
+            step = propose(x, error, model, lam)
             if step is not None:
-                candidate, new_error, predicted = step
+                candidate, predicted, new_evaluation = step
+                if new_evaluation is None:
+                    new_evaluation = yield candidate
+                new_error = cost(new_evaluation)
                 if predicted > 0 and (error - new_error) / predicted > LM_MIN_MODEL_FIDELITY:
                     lam = lam / LM_LAMBDA_FACTOR
                     break
@@ -71,10 +80,21 @@ def damped_descent(x, error, linearize, try_step, max_iterations, absolute_tol):
             if lam > LM_LAMBDA_MAX:
                 return x  # no step lowers the cost: at the minimum
         decrease = error - new_error
-        x, error = candidate, new_error
+        x, error, evaluation = candidate, new_error, new_evaluation
         if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
             break
     return x
+
+
+def run_descent(descent, evaluate):
+    """Drive a :func:`damped_descent` generator to its end, each candidate evaluated by
+    ``evaluate(candidate)``; its last point accepted."""
+    try:
+        x = next(descent)
+        while True:
+            x = descent.send(evaluate(x))
+    except StopIteration as stop:
+        return stop.value
 
 
 def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
@@ -118,7 +138,7 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
                 del damping[next(iter(damping))]  # the oldest: each holds a factor per key
         return damping[lam]
 
-    def try_step(x, error, linear, lam):
+    def propose(x, error, linear, lam):
         damped = linear.clone()
         damped.push_back(damping_factors(lam))
         try:
@@ -132,12 +152,19 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
         if last[0] is linear and last[1] == step:
             return last[2]
         candidate = x.retract(delta)
-        result = candidate, error_of(candidate), error - linear.error(delta)
-        last[:] = linear, step, result
-        return result
+        last[:] = linear, step, (candidate, error - linear.error(delta), None)
+        return last[2]
 
-    return damped_descent(values, error_of(values), graph.linearize, try_step,
-                          params.max_iterations, LM_COST_DECREASE_PER_DIM * float(dims))
+    def evaluate(candidate):
+        e = error_of(candidate)
+        if last[2] is not None and last[2][0] is candidate:
+            last[2] = last[2][:2] + (e,)  # what the same step again will be told
+        return e
+
+    descent = damped_descent(values, error_of(values), float, lambda x, _: graph.linearize(x),
+                             propose, params.max_iterations,
+                             LM_COST_DECREASE_PER_DIM * float(dims))
+    return run_descent(descent, evaluate)
 
 
 def _first_not_none(value, fallback, *args):
@@ -167,21 +194,22 @@ def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
     -------
     The last point accepted (``x0`` if no step lowers the cost).
     """
+    return dense_levenberg_marquardt_many(lambda asked: [rows_fn(x, True) for _, x in asked],
+                                          [x0], retract, dim, max_iterations)[0]
+
+
+def _dense_descent(x0, retract, dim, max_iterations):
+    """:func:`damped_descent` on a small problem's normal equations: yields each point whose
+    rows and Jacobian it needs and is sent them back as ``(r, J)``; returns the last point
+    accepted. A step's candidate is evaluated with its Jacobian, which the linearisation at it
+    reuses once the step is taken (most are)."""
     eye = np.eye(dim)
-    # Rows and Jacobian of the last point asked for: a step's candidate is evaluated with its
-    # Jacobian, which the linearisation at it then reuses once the step is taken (most are).
-    last = [None, None, None]
 
-    def rows_at(x):
-        if last[0] is not x:
-            last[:] = (x, *rows_fn(x, True))
-        return last[1], last[2]
-
-    def linearize(x):
-        r, J = rows_at(x)
+    def linearize(x, rows):
+        r, J = rows
         return r, J, J.T @ J, J.T @ r
 
-    def try_step(x, error, model, lam):
+    def propose(x, error, model, lam):
         r, J, JtJ, g = model
         try:
             delta = -np.linalg.solve(JtJ + lam * eye, g)
@@ -189,48 +217,13 @@ def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
             return None
         if not np.all(np.isfinite(delta)):
             return None
-        candidate = retract(x, delta)
-        new_r, _ = rows_at(candidate)
         predicted = error - 0.5 * float((r + J @ delta) @ (r + J @ delta))
-        return candidate, 0.5 * float(new_r @ new_r), predicted
+        return retract(x, delta), predicted, None
 
-    r0, _ = rows_at(x0)
-    return damped_descent(x0, 0.5 * float(r0 @ r0), linearize, try_step, max_iterations,
-                          LM_COST_DECREASE_PER_DIM * float(dim))
-
-
-def _dense_descent(x0, retract, dim, max_iterations):
-    """:func:`dense_levenberg_marquardt`'s descent as a generator: yields each point whose rows
-    and Jacobian it needs and is sent them back as ``(r, J)``; returns the last point accepted.
-    The same arithmetic and decisions as :func:`damped_descent` driving that function."""
-    eye = np.eye(dim)
-    absolute_tol = LM_COST_DECREASE_PER_DIM * float(dim)
-    r, J = yield x0
-    x, error = x0, 0.5 * float(r @ r)
-    lam = LM_LAMBDA_INITIAL
-    for _ in range(int(max_iterations)):
-        JtJ, g = J.T @ J, J.T @ r
-        while True:
-            try:
-                delta = -np.linalg.solve(JtJ + lam * eye, g)
-            except np.linalg.LinAlgError:  # indefinite: damp harder
-                delta = None
-            if delta is not None and np.all(np.isfinite(delta)):
-                candidate = retract(x, delta)
-                new_r, new_J = yield candidate
-                new_error = 0.5 * float(new_r @ new_r)
-                predicted = error - 0.5 * float((r + J @ delta) @ (r + J @ delta))
-                if predicted > 0 and (error - new_error) / predicted > LM_MIN_MODEL_FIDELITY:
-                    lam = lam / LM_LAMBDA_FACTOR
-                    break
-            lam *= LM_LAMBDA_FACTOR
-            if lam > LM_LAMBDA_MAX:
-                return x  # no step lowers the cost: at the minimum
-        decrease = error - new_error
-        x, error, r, J = candidate, new_error, new_r, new_J
-        if decrease <= absolute_tol or decrease <= LM_RELATIVE_ERROR_TOL * (error + decrease):
-            break
-    return x
+    rows0 = yield x0
+    return (yield from damped_descent(x0, rows0, lambda rows: 0.5 * float(rows[0] @ rows[0]),
+                                      linearize, propose, max_iterations,
+                                      LM_COST_DECREASE_PER_DIM * float(dim)))
 
 
 def dense_levenberg_marquardt_many(rows_many, x0s, retract, dim, max_iterations):

@@ -104,10 +104,8 @@ def offline_disagreement(frame, sigma_flow, params, omega_body, t_stage_one, ang
 
     Parameters
     ----------
-    frame : vgraph.graph.prepare.PreparedFrame
-    sigma_flow : float
-        Flow noise, 1/s.
-    params : vgraph.graph.GraphParameters
+    frame, sigma_flow, params
+        As :func:`frame_disagreement`.
     omega_body : array, shape (3,)
         Stage one's rates, body axes, rad/s.
     t_stage_one : array, shape (3,) or None
