@@ -103,7 +103,7 @@ def test_dense_marginals_match_gtsam_and_refuse_a_singular_graph():
 
 
 def test_frame_solved_alone_in_numpy_matches_the_gtsam_graph():
-    """initial.refined_guess (dense_levenberg_marquardt in numpy) == levenberg_marquardt on
+    """initial.refined_guess (dense_levenberg_marquardt_many in numpy) == levenberg_marquardt on
     its GTSAM graph (the frame's factor and the rate prior), outliers and all."""
     from types import SimpleNamespace
 

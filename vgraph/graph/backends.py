@@ -171,33 +171,6 @@ def _first_not_none(value, fallback, *args):
     return fallback(*args) if value is None else value
 
 
-def dense_levenberg_marquardt(rows_fn, x0, retract, dim, max_iterations):
-    """:func:`levenberg_marquardt`'s schedule and stopping rule on a small problem in numpy.
-
-    For a frame solved alone (five unknowns): GTSAM's elimination of a five-dimensional system
-    costs less than the Python around it, so the normal equations are solved here.
-
-    Parameters
-    ----------
-    rows_fn : callable
-        ``rows_fn(x, want_jacobian) -> (r, J)``: whitened residual rows (cost ``r.r / 2``) and,
-        if asked, their Jacobian in the tangent space, shape (len(r), dim) (else None).
-    x0
-        Starting point, any object ``retract`` and ``rows_fn`` understand.
-    retract : callable
-        ``retract(x, delta) -> x'``, ``delta`` shape (dim,).
-    dim : int
-        Tangent dimension.
-    max_iterations : int
-
-    Returns
-    -------
-    The last point accepted (``x0`` if no step lowers the cost).
-    """
-    return dense_levenberg_marquardt_many(lambda asked: [rows_fn(x, True) for _, x in asked],
-                                          [x0], retract, dim, max_iterations)[0]
-
-
 def _dense_descent(x0, retract, dim, max_iterations):
     """:func:`damped_descent` on a small problem's normal equations: yields each point whose
     rows and Jacobian it needs and is sent them back as ``(r, J)``; returns the last point
@@ -227,18 +200,25 @@ def _dense_descent(x0, retract, dim, max_iterations):
 
 
 def dense_levenberg_marquardt_many(rows_many, x0s, retract, dim, max_iterations):
-    """:func:`dense_levenberg_marquardt` of several problems at once, each ending where it
-    would alone (the same bytes), their points evaluated together.
+    """:func:`levenberg_marquardt`'s schedule and stopping rule on small problems in numpy, each
+    ending where it would alone (the same bytes), their points evaluated together.
+
+    For frames solved alone (five unknowns): GTSAM's elimination of a five-dimensional system
+    costs less than the Python around it, so the normal equations are solved here.
 
     Parameters
     ----------
     rows_many : callable
-        ``rows_many([(p, x), ...]) -> [(r, J), ...]``: problem ``p``'s whitened rows and their
-        Jacobian (len(r), dim) at ``x``, for every pair asked (one numpy pass over them all).
+        ``rows_many([(p, x), ...]) -> [(r, J), ...]``: problem ``p``'s whitened rows (cost
+        ``r.r / 2``) and their Jacobian in the tangent space (len(r), dim) at ``x``, for every
+        pair asked (one numpy pass over them all).
     x0s : sequence
-        Each problem's starting point.
-    retract, dim, max_iterations
-        As :func:`dense_levenberg_marquardt`, common to the problems.
+        Each problem's starting point, any object ``retract`` and ``rows_many`` understand.
+    retract : callable
+        ``retract(x, delta) -> x'``, ``delta`` shape (dim,).
+    dim : int
+        Tangent dimension.
+    max_iterations : int
 
     Returns
     -------

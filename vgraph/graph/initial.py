@@ -13,7 +13,7 @@ from vgraph.factors.foe_residual import expands, foe_residual, translational_flo
 from vgraph.factors.frames import velocity_direction_from_wind_angles, wind_angles_from_velocity
 from vgraph.frame import solve_j3_rates
 
-from .backends import dense_levenberg_marquardt, dense_levenberg_marquardt_many
+from .backends import dense_levenberg_marquardt_many
 from .parameters import REFINE_MEDIAN_LOSS, VALLEY_SEARCH_MAX_SNR
 
 
@@ -70,34 +70,12 @@ def refined_guess(frame, sigma_flow, params, omega0, t0):
     weak prior (``initial_rate_sigma``) on the rates.
 
     The graph of :func:`~vgraph.factors.gtsam_factors.rates_foe_frame_factor` and a
-    ``PriorFactorVector``, solved by :func:`~vgraph.graph.backends.dense_levenberg_marquardt`
-    (rates, then the ``Unit3`` tangent; GTSAM's retractions): the same steps as
+    ``PriorFactorVector``, solved in numpy (:func:`refined_guesses` with one start; rates, then
+    the ``Unit3`` tangent; GTSAM's retractions): the same steps as
     :func:`~vgraph.graph.backends.levenberg_marquardt` on that graph, without GTSAM's per-call
     overhead on a five-dimensional system.
     """
-    f, R = frame.flow, frame.R_body_paper
-    rows_of = _stacked_flow(f, sigma_flow)
-    omega0 = np.asarray(omega0, float)
-    prior_sigma = float(params.initial_rate_sigma)
-    prior_J = np.hstack([np.eye(3) / prior_sigma, np.zeros((3, 2))])
-
-    def rows(x, want_h):
-        omega, unit = x
-        r, J_w, J_t = _flow_rows(rows_of, R, params, omega, unit, want_h)
-        r = np.concatenate([r, (omega - omega0) / prior_sigma])
-        if not want_h:
-            return r, None
-        return r, np.vstack([np.hstack([J_w, J_t]), prior_J])
-
-    def retract(x, delta):
-        return x[0] + delta[:3], x[1].retract(delta[3:])
-
-    omega, unit = dense_levenberg_marquardt(rows, (omega0, gtsam.Unit3(t0)), retract, 5,
-                                            params.max_iterations)
-    t = unit.point3()
-    if not expands(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega, t):
-        t = -t  # the mirror solution of Eq. 38
-    return omega, t
+    return refined_guesses(frame, sigma_flow, params, omega0, [t0])[0]
 
 
 def _stacked_flow(flow, sigma_flow):
