@@ -16,16 +16,12 @@ the image that hold fewer than their share of ``max_features``, at least ``min_d
 from every live track; shares left unused by featureless cells (sky) go to the strongest
 remaining corners anywhere. Track ids count up and are never reused.
 
-The defaults were chosen by tracking the rendered `paper` (two cities), `low-slow` and `cruise`
-flights (640 x 480, 30 fps) with each setting and scoring per-frame J3 and the J3 smoother
-against the truth: a 17 px window, 4 pyramid levels (``max_level=3``: a 100 deg/s roll about
-the optical axis moves an image corner about 23 px per frame) checked backward on all of them,
-and new corners only once the tracks fall to 90% (``refill_below=0.9``). Against the 21 px
-window with corners every frame (the defaults before) they track 2 times faster, with lower
-smoother errors in 13 of the 20 figures (higher by up to 30% in the rest) and lower per-frame
-J3 errors in 17. A 13 px window was faster still but bent the long-baseline chords in one
-city's far-clutter stretch (alpha 7.7 deg RMS), and fewer backward levels let through the
-jumps that give per-frame J3 5 deg/s outliers (docs/tuning.md, "Tracker defaults").
+The defaults (a 17 px window, 4 pyramid levels checked backward on all of them, new corners
+once the tracks fall to 90%) were chosen by tracking rendered flights of several scenarios
+with each setting and scoring per-frame J3 and the smoother against the truth; 4 levels
+(``max_level=3``) follow a 100 deg/s roll about the optical axis, about 23 px a frame at
+640 x 480. The figures, and why not a smaller window or fewer backward levels:
+docs/tuning.md, "Tracker defaults"; ``python benchmarks/bench_tracker_settings.py``.
 """
 import hashlib
 import os

@@ -54,7 +54,6 @@ def sub_log(log, lo, hi):
     dt = log.dt_s[lo:hi].copy()
     dt[0] = log.dt_s[0]  # the log's nominal interval (the first frame has no predecessor)
     return replace(log, frames=frames, dt_s=dt, flows=log.flows[lo:hi],
-                   left_out=list(log.left_out[lo:hi]),
                    left_out_mask=list(log.left_out_mask[lo:hi]))
 
 

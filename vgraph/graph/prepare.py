@@ -81,11 +81,9 @@ class PreparedLog:
         ``params.rate_walk_huber`` resolved for the mode, step sigmas (``inf``: Gaussian).
     flows : tuple of FrameFlow
         Every flow's finite features before thinning (what the track screening tests).
-    left_out : list of int
-        Per frame, finite features of the tracks the screening left out
-        (:mod:`vgraph.graph.screening`); all 0 before it.
     left_out_mask : list of (array of bool or None)
-        Per frame, which of ``flows[k]``'s features those are (None: none); empty before it.
+        Per frame, which of ``flows[k]``'s features come from tracks the screening left out
+        (:mod:`vgraph.graph.screening`); None where none (every frame before it).
     """
 
     frames: list
@@ -97,25 +95,28 @@ class PreparedLog:
     params: GraphParameters
     chord_lag_s: float = 0.0
     flows: tuple = ()
-    left_out: list = field(default_factory=list)
-    rate_walk_huber: float = np.inf
     left_out_mask: list = field(default_factory=list)
+    rate_walk_huber: float = np.inf
+
+    @property
+    def left_out(self):
+        """Per frame, how many of its finite features the screening left out, list of int."""
+        return [0 if m is None else int(m.sum()) for m in self.left_out_mask]
 
     def without_tracks(self, rejected):
         """The log with the tracks ``rejected`` (a set of ids, replacing any set this log left
         out) left out of every frame, each frame thinned again from what is left; the flow
         noise is kept."""
         ids = np.fromiter(rejected, dtype=np.int64, count=len(rejected))
-        frames, left_out = list(self.frames), [0] * len(self.frames)
-        masks = [None] * len(self.frames)
+        frames, masks = list(self.frames), [None] * len(self.frames)
+        before = self.left_out_mask or masks
         for k, flow in enumerate(self.flows):
             bad = np.isin(flow.track_id, ids)
-            left_out[k] = int(bad.sum())
-            masks[k] = bad if left_out[k] else None
+            masks[k] = bad if bad.any() else None
             # from the whole flow again where tracks go, or come back, since this log was made
-            if left_out[k] or (self.left_out and self.left_out[k]):
+            if masks[k] is not None or before[k] is not None:
                 frames[k] = prepare_frame(k, flow.subset(~bad), self.params, self.R_body_paper)
-        return replace(self, frames=frames, left_out=left_out, left_out_mask=masks)
+        return replace(self, frames=frames, left_out_mask=masks)
 
 
 def validate_flows(flows, camera):
@@ -171,8 +172,7 @@ def prepare_log(flows, camera, params, causal=False):
     if walk is None:
         walk = CAUSAL_RATE_WALK_HUBER if causal else np.inf
     return PreparedLog(frames, R, dt, focal, sigma_flow, float(search), params,
-                       float(chord), flows, [0] * len(frames), float(walk),
-                       [None] * len(frames))
+                       float(chord), flows, [None] * len(frames), float(walk))
 
 
 def prepare_frame(k, flow, params, R_body_paper):

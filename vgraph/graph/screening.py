@@ -16,6 +16,7 @@ import numpy as np
 from vgraph.factors.foe_residual import foe_residual
 
 from .chords import chord_residuals, chords_residuals
+from .consistency import DISAGREEMENT_CHI2
 from .initial import frame_normal_equations
 from .noise import robust_sigma
 from .prepare import prepare_frame
@@ -31,10 +32,9 @@ SCREENING_CHORD_LAG_S = 0.25
 #: A frame is ``contaminated`` where its left-out tracks would have moved its solution (rates
 #: and direction, 5 unknowns) by more than the 0.999 quantile of chi-square(5) on the features
 #: it kept: the frame's own evidence was corrupted enough to matter, and what was kept may be
-#: too. (It was a share of the frame's features, 25%: on tracks from images the screening
-#: leaves out 25-50% of every frame's features, slow KLT drifts, and it flagged every frame of
-#: logs whose rates were within 0.02 deg/s; docs/tuning.md, "When a frame is contaminated".)
-CONTAMINATED_CHI2 = 20.52
+#: too. (A share of the frame's features, the rule before, flagged nearly every frame of logs
+#: tracked from images: docs/tuning.md, "When a frame is contaminated".)
+CONTAMINATED_CHI2 = DISAGREEMENT_CHI2
 
 
 def chi2_quantile(dof, z=_Z_FALSE_ALARM):
@@ -304,8 +304,7 @@ class CausalScreening:
         if not use.all():
             log.frames[k] = prepare_frame(k, log.flows[k].subset(use), log.params,
                                           log.R_body_paper)
-        log.left_out[k] = int(bad.sum())
-        log.left_out_mask[k] = bad if log.left_out[k] else None
+        log.left_out_mask[k] = bad if bad.any() else None
 
     def _rejected_mask(self, ids):
         if not self.rejected:
