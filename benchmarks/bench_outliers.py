@@ -11,7 +11,9 @@ Each estimator runs on the clean and on every contaminated log. Per run it print
 (p, q, r deg/s; alpha, beta deg), the share of errors within 3 sigma, the frames per status and
 the CPU seconds; then, per contaminated run, the ratio of each RMS to the clean run's against the
 issue's target (5%: 1.2x, 20%: 1.5x, 40%: 2x or flagged ``contaminated``; a gross observation:
-no frame's estimate moves by more than 3 sigma and alpha never flips), and PASS or FAIL.
+no frame's estimate moves by more than 3 sigma and alpha never flips) and, for every
+contaminated run, the issue's "at least 90% of errors within 3 sigma" on every quantity
+(:data:`WITHIN_3SIGMA_TARGET`), and PASS or FAIL.
 
 Usage::
 
@@ -36,6 +38,8 @@ from vgraph.results import Status, estimates_to_columns
 QUANTITIES = ("p", "q", "r", "alpha", "beta")
 #: Variant -> the RMS ratio to the clean run it must stay within.
 RATIO_TARGETS = {"drift5": 1.2, "drift20": 1.5, "drift40": 2.0}
+#: Least share of each quantity's errors within 3 sigma, under every contamination.
+WITHIN_3SIGMA_TARGET = 0.90
 #: Estimator label -> estimate_flows keyword arguments.
 ESTIMATORS = {"smoother": dict(mode="smoother"), "fixed-lag": dict(mode="fixed-lag", lag_s=2.0),
               "isam2": dict(mode="isam2"), "j3": dict(mode="frame", method="j3")}
@@ -134,6 +138,10 @@ def main(argv=None):
                         ok = worst <= 3.0 and not flipped
                         verdict = (f"max |change|/sigma {worst:.2f}, alpha flipped {flipped} "
                                    f"{'PASS' if ok else 'FAIL'}")
+                    if variant != "clean":
+                        honest = min(within) >= WITHIN_3SIGMA_TARGET
+                        verdict += (f"; within 3 sigma min {min(within):.2f} (target "
+                                    f"{WITHIN_3SIGMA_TARGET:.2f}) {'PASS' if honest else 'FAIL'}")
                     print(f"{scenario:8s} {seed:4d} {name:10s} {variant:9s} "
                           + " ".join(f"{x:6.3f}" for x in rms) + "  "
                           + " ".join(f"{w:.2f}" for w in within)

@@ -147,3 +147,25 @@ def test_estimate_takes_a_config(synthetic_log, tmp_path):
     default = vgraph.estimate(log, mode="frame")
     np.testing.assert_array_equal(from_file["alpha_rad"], from_object["alpha_rad"])
     assert not np.array_equal(from_file["alpha_rad"], default["alpha_rad"], equal_nan=True)
+
+
+def test_flow_window_reaches_every_kind_of_input(synthetic_log_dir):
+    """``flow_window=7`` gives the same estimates from a directory, a FlightLog and a tracks
+    table, and they differ from the 3-point flows' (the CLI's ``--flow-window`` likewise)."""
+    from vgraph.cli import main
+
+    directory, log = synthetic_log_dir(n_frames=20, n_points=80)
+    ref = vgraph.estimate(directory, mode="frame", flow_window=7)
+    for other in (vgraph.estimate(log, mode="frame", flow_window=7),
+                  vgraph.estimate(log.tracks, mode="frame", camera=log.camera, flow_window=7)):
+        for col in VALUES:
+            np.testing.assert_array_equal(other[col], ref[col])
+    three = vgraph.estimate(directory, mode="frame")
+    assert not np.array_equal(three["p_rad_s"], ref["p_rad_s"])
+    assert main(["estimate", str(directory), "--mode", "frame", "--flow-window", "7",
+                 "--quiet", "--out", str(directory / "e7.csv")]) == 0
+    from vgraph.datasets.flightlog import read_estimates
+    np.testing.assert_array_equal(read_estimates(directory / "e7.csv")["p_rad_s"],
+                                  ref["p_rad_s"])
+    with pytest.raises(ValueError, match="window must be one of"):
+        vgraph.estimate(log, mode="frame", flow_window=5)

@@ -63,6 +63,10 @@ def test_bad_option_values_are_rejected_by_the_parser(capsys):
         main(["estimate", "x", "--lag", "-1"])
     assert exc.value.code == 2
     assert "must be positive" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["estimate", "x", "--flow-window", "5"])
+    assert exc.value.code == 2
+    assert "invalid choice: 5 (choose from 3, 7)" in capsys.readouterr().err
 
 
 def test_scenarios_lists_the_shipped_ones(capsys):

@@ -296,3 +296,107 @@ def test_a_single_mismatch_is_found_and_a_smooth_track_is_not(where):
     assert found[24 + where]
     assert not found[:24].any()
     assert found.sum() <= 3
+
+
+# ---------------------------------------------------------------------------------------------
+# The 7-frame derivative (window=7): a cubic fitted by least squares
+
+
+def test_least_squares_weights_are_the_cubic_fits_slope():
+    from vgraph.flow import least_squares_weights
+
+    dt = 1.0 / 30.0
+    w = least_squares_weights(np.arange(-3.0, 4.0)[None, :] * dt)
+    np.testing.assert_allclose(w * 252 * dt, [[22, -67, -58, 0, 58, 67, -22]], atol=1e-9)
+    # 0.72 times the 3-point difference's noise for independent position errors
+    assert np.linalg.norm(w) / (1 / (np.sqrt(2) * dt)) == pytest.approx(0.7247, abs=1e-4)
+
+
+def test_seven_frame_flow_is_exact_on_cubic_tracks_with_uneven_steps():
+    cam = CameraModel.from_fov(100, 80)
+    times = np.cumsum([0.0, 0.05, 0.03, 0.06, 0.04, 0.05, 0.02, 0.07, 0.05, 0.04])
+    xn = lambda t, j: 0.1 + 0.01 * j + 0.3 * t - 0.8 * t**2 + 0.6 * t**3  # noqa: E731
+    yn = lambda t, j: -0.05 + 0.2 * t + 0.5 * t**2 - 0.4 * t**3  # noqa: E731
+    dx = lambda t: 0.3 - 1.6 * t + 1.8 * t**2  # noqa: E731
+    dy = lambda t: 0.2 + 1.0 * t - 1.2 * t**2  # noqa: E731
+    rows = [(k, t, j, cam.cx + cam.fx * xn(t, j), cam.cy + cam.fy * yn(t, j))
+            for k, t in enumerate(times) for j in range(6)]
+    f7 = flows_from_tracks(_tracks(rows), cam, window=7)
+    f3 = flows_from_tracks(_tracks(rows), cam)
+    for k in range(3, len(times) - 3):      # three linked frames either side: exact
+        np.testing.assert_allclose(f7[k].nu_dot, dx(times[k]), atol=1e-9)
+        np.testing.assert_allclose(f7[k].mu_dot, -dy(times[k]), atol=1e-9)
+        assert np.all(np.abs(f3[k].nu_dot - dx(times[k])) > 1e-4)   # the 3-point is not
+    for k in (0, 1, 2, len(times) - 3, len(times) - 2, len(times) - 1):
+        # no frame with a full window: the 3-point (or one-sided) differences, as window 3
+        np.testing.assert_array_equal(f7[k].nu_dot, f3[k].nu_dot)
+        assert f3[k].flow_gain is None
+    # each frame's gain is the norm of its weights (uneven steps: each its own)
+    from vgraph.flow import least_squares_weights
+    w = least_squares_weights((times[1:8] - times[4])[None, :])
+    assert f7[4].flow_gain == pytest.approx(np.linalg.norm(w))
+    a, b = times[1] - times[0], times[2] - times[1]
+    three = np.sqrt((b / (a * (a + b))) ** 2 + ((b - a) / (a * b)) ** 2 + (a / (b * (a + b))) ** 2)
+    assert f7[1].flow_gain == pytest.approx(three)
+
+
+def test_seven_frame_flow_leaves_out_features_without_the_window():
+    cam = CameraModel.from_fov(100, 80)
+    # Tracks 0-5 live at every one of 9 frames; track 9 only at frames 2-6 (one neighbour
+    # short of a 7-frame window at frame 4).
+    rows = [(k, 0.1 * k, j, 20.0 + 5 * j + k, 20.0 + 2 * k) for k in range(9) for j in range(6)]
+    rows += [(k, 0.1 * k, 9, 60.0 + k, 60.0) for k in range(2, 7)]
+    rows.sort(key=lambda r: (r[0], r[2]))
+    f7 = flows_from_tracks(_tracks(rows), cam, window=7)
+    f3 = flows_from_tracks(_tracks(rows), cam)
+    for k in (3, 4, 5):        # full windows for tracks 0-5: track 9 is left out
+        assert 9 in f3[k].track_id and 9 not in f7[k].track_id
+        assert f7[k].track_id.tolist() == list(range(6))
+        assert np.all(np.isfinite(f7[k].nu_dot))
+    # frames 0-2 and 6-8 have no full windows: every feature keeps its 3-point difference
+    for k in (0, 1, 2, 6, 7, 8):
+        np.testing.assert_array_equal(f7[k].track_id, f3[k].track_id)
+        np.testing.assert_array_equal(f7[k].nu_dot, f3[k].nu_dot)
+    with pytest.raises(ValueError, match="window must be one of"):
+        flows_from_tracks(_tracks(rows), cam, window=5)
+    with pytest.raises(ValueError, match="needs order 2"):
+        flows_from_tracks(_tracks(rows), cam, window=7, order=4)
+
+
+def test_seven_frame_flow_noise_is_its_gain_times_the_position_noise():
+    # Static points under independent position noise: the flows are pure noise, of standard
+    # deviation flow_gain * sigma (normalised units) per axis.
+    rng = np.random.default_rng(0)
+    cam = CameraModel.from_fov()
+    n_frames, n_tracks, sigma_px = 12, 400, 0.5
+    base = rng.uniform([50, 50], [590, 430], size=(n_tracks, 2))
+    rows = [(k, k / 30.0, j, *(base[j] + rng.normal(0.0, sigma_px, 2)))
+            for k in range(n_frames) for j in range(n_tracks)]
+    for window in (3, 7):
+        flows = flows_from_tracks(_tracks(rows), cam, window=window)
+        ff = flows[6]
+        gain = ff.flow_gain if window == 7 else 1 / (np.sqrt(2) / 30.0)
+        spread = np.std(np.concatenate([ff.mu_dot, ff.nu_dot]))
+        assert spread == pytest.approx(gain * sigma_px / cam.fx, rel=0.06), window
+    assert flows[6].flow_gain == pytest.approx(0.7247 * 30 / np.sqrt(2), rel=1e-3)
+
+
+def test_seven_frame_flow_converges_at_fourth_order(synthetic_log):
+    # As the 5-point test above: interior features lose a factor ~16 per halving of dt.
+    log = synthetic_log(n_frames=121, fps=120.0, n_points=100)
+    errs = {}
+    for step in (1, 2, 4):
+        keep = log.tracks["frame"] % step == 0
+        tracks = {c: v[keep] for c, v in log.tracks.items()}
+        e = {}
+        for ff in flows_from_tracks(tracks, log.camera, window=7):
+            if ff.frame % 8 or ff.frame < 24 or ff.frame > 96:
+                continue
+            _, _, mu_dot, nu_dot, _ = _exact(log, ff.frame, ff)
+            for tid, ei in zip(ff.track_id, np.hypot(ff.mu_dot - mu_dot, ff.nu_dot - nu_dot)):
+                e[(ff.frame, tid)] = ei
+        errs[step] = e
+    common = sorted(set(errs[1]) & set(errs[2]) & set(errs[4]))
+    assert len(common) > 300
+    e1, e2, e4 = (np.array([errs[s][key] for key in common]) for s in (1, 2, 4))
+    assert 12.0 < np.median(e2 / e1) < 20.0 and 12.0 < np.median(e4 / e2) < 20.0

@@ -346,3 +346,36 @@ def test_the_fixed_lag_rate_walk_is_huber():
     assert rate_walk(1, causal).error(values) == pytest.approx(k * 10.0 - 0.5 * k ** 2)
     with pytest.raises(ValueError, match="rate_walk_huber"):
         GraphParameters(rate_walk_huber=0.0)
+
+
+def test_seven_frame_flows_carry_their_noise_into_the_graph():
+    """Flows of a 7-frame window say their noise per unit position noise: the prepared log maps
+    a given pixel noise to flow noise, and the flow noise back to the chords' ray noise, with
+    that gain instead of the 3-point difference's ``1 / (sqrt(2) dt)``; the smoother on them
+    recovers a noisy synthetic flight's rates to 0.35 deg/s and its angles to 0.5 deg RMS
+    (0.5 px uniform noise, 60 frames; the 3-point flows give 0.22 / 0.26 deg), with at least
+    90% of every quantity's errors within 3 sigma."""
+    from vgraph.datasets.synthetic import make_synthetic_log
+    from vgraph.evaluate import evaluate
+    from vgraph.flow import log_flows
+    from vgraph.results import estimates_to_columns
+
+    log = make_synthetic_log(n_frames=60, noise_px=0.5, seed=1)
+    cam = log.camera
+    params = GraphParameters(pixel_noise_px=0.3)
+    three = prepare_log(log_flows(log), cam, params)
+    seven = prepare_log(log_flows(log, 7), cam, params)
+    dt = 1.0 / 30.0
+    assert three.flow_gain is None
+    assert seven.flow_gain == pytest.approx(0.7247 / (np.sqrt(2.0) * dt), rel=1e-3)
+    assert seven.sigma_flow == pytest.approx(0.7247 * three.sigma_flow, rel=1e-3)
+    for prepared in (three, seven):    # both say the same position noise, rad
+        assert prepared.position_noise(prepared.sigma_flow) == pytest.approx(
+            0.3 / prepared.focal_px, rel=1e-3)
+    ev = evaluate(estimates_to_columns(SmootherEstimator().estimate(log_flows(log, 7), cam)),
+                  log.truth)
+    for q in ("p", "q", "r"):
+        assert np.rad2deg(ev[q]["rms"]) < 0.35, q
+    for q in ("alpha", "beta"):
+        assert np.rad2deg(ev[q]["rms"]) < 0.5, q
+    assert all(ev[q]["within_3sigma"] >= 0.9 for q in ("p", "q", "r", "alpha", "beta"))

@@ -192,21 +192,24 @@ def test_long_logs_are_chunked_by_default(noisy_log, monkeypatch):
     assert all(s == est[:len(s)] for s in saved)
 
 
-def test_thinned_flows_are_what_the_graph_uses(noisy_log):
+@pytest.mark.parametrize("window", [3, 7])
+def test_thinned_flows_are_what_the_graph_uses(noisy_log, window):
     """Flows of a log with tracks, computed in blocks of 7 frames and thinned to 60 features,
-    make the same prepared log as the flows of the whole table."""
+    make the same prepared log as the flows of the whole table, with either flow window."""
     from vgraph.datasets.synthetic import make_synthetic_log
     from vgraph.graph import GraphParameters
 
     log = make_synthetic_log(n_frames=30, n_points=200, noise_px=0.5, seed=2)
     params = GraphParameters(max_features=60, pixel_noise_px=0.5)
-    full = prepare_log(flows_from_tracks(log.tracks, log.camera), log.camera, params)
-    thin = prepare_log(thinned_flows(log.tracks, log.camera, params, block_frames=7),
-                       log.camera, params)
+    full = prepare_log(flows_from_tracks(log.tracks, log.camera, window=window), log.camera,
+                       params)
+    thin = prepare_log(thinned_flows(log.tracks, log.camera, params, block_frames=7,
+                                     window=window), log.camera, params)
     assert len(full.frames) == len(thin.frames) == 30
     assert any(len(f.flow) == 60 for f in full.frames)
+    assert full.flow_gain == thin.flow_gain and (full.flow_gain is None) == (window == 3)
     for a, b in zip(full.frames, thin.frames):
-        assert a.ok == b.ok and a.t_s == b.t_s
+        assert a.ok == b.ok and a.t_s == b.t_s and a.flow.flow_gain == b.flow.flow_gain
         for name in ("track_id", "mu", "nu", "mu_dot", "nu_dot"):
             assert np.array_equal(getattr(a.flow, name), getattr(b.flow, name))
 

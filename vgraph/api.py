@@ -117,7 +117,8 @@ def _camera(camera):
 
 
 def estimate(log, mode="smoother", method="j3", *, camera=None, lag_s=1.0, max_features=None,
-             pixel_noise_px=None, chord_lag_s=None, config=None, progress=False):
+             pixel_noise_px=None, chord_lag_s=None, config=None, progress=False,
+             flow_window=3):
     """Estimate body rates and wind-axis angles at every frame of a log.
 
     Parameters
@@ -140,6 +141,10 @@ def estimate(log, mode="smoother", method="j3", *, camera=None, lag_s=1.0, max_f
     config : path or vgraph.config.EstimateConfig, optional
         Estimator settings (a ``--config`` YAML file, :mod:`vgraph.config`); the keyword
         options above win where given.
+    flow_window : {3, 7}
+        Frames per flow derivative from tracks (:func:`vgraph.flow.flows_from_tracks`): 3, the
+        central difference; 7, a cubic fitted to 7 positions (less noise, more frames of a
+        track needed). Not used when ``log`` is a list of flows already.
 
     Returns
     -------
@@ -154,10 +159,10 @@ def estimate(log, mode="smoother", method="j3", *, camera=None, lag_s=1.0, max_f
     if isinstance(log, (str, os.PathLike)):
         log = read_log(log)
     if isinstance(log, FlightLog):
-        flows, cam = log_flows(log), log.camera
+        flows, cam = log_flows(log, flow_window), log.camera
     elif isinstance(log, dict):
         cam = _camera(camera)
-        flows = flows_from_tracks(log, cam)
+        flows = flows_from_tracks(log, cam, window=flow_window)
     elif isinstance(log, (list, tuple)) and all(isinstance(f, FrameFlow) for f in log):
         flows, cam = list(log), _camera(camera)
     else:

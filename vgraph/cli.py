@@ -11,6 +11,7 @@ from vgraph.datasets.observe import NOISE_KINDS
 from vgraph.compare import DEFAULT_METHODS as COMPARE_DEFAULTS, METHOD_NAMES as COMPARE_METHODS
 from vgraph.frame import ALL_METHODS
 from vgraph.pipeline import MODES
+from vgraph.flow import FLOW_WINDOWS
 
 
 class UserError(Exception):
@@ -61,6 +62,10 @@ def build_parser():
     p.add_argument("--chord-lag", type=_non_negative_float, default=None, metavar="SECONDS",
                    help="baseline of the long-baseline chords, s (factor graph; 0: the "
                         "instantaneous graph alone; default 1.5 offline, off in fixed-lag)")
+    p.add_argument("--flow-window", type=int, choices=FLOW_WINDOWS, default=3, metavar="N",
+                   help="frames per flow derivative from the tracks: 3 (default), the central "
+                        "difference; 7, a cubic fitted to 7 positions (less noise; tracks "
+                        "need 7 frames)")
     p.add_argument("--config", metavar="FILE.yaml",
                    help="estimator settings (sections graph: GraphParameters, frame: "
                         "FrameOptions); the options above win where given")
@@ -307,13 +312,15 @@ def _cmd_estimate(args):
                    chord_lag_s=args.chord_lag, progress=not args.quiet)
     if config is None:
         # a long run writes what it has now and then (a valid prefix)
-        estimates = estimate_log(log, **options, checkpoint=lambda est: write_estimates(
-            out, estimates_to_columns(est)))
+        estimates = estimate_log(log, flow_window=args.flow_window, **options,
+                                 checkpoint=lambda est: write_estimates(
+                                     out, estimates_to_columns(est)))
     else:
         from vgraph.config import estimate_flows_with_config
         from vgraph.flow import log_flows
 
-        estimates = estimate_flows_with_config(log_flows(log), log.camera, config, **options)
+        estimates = estimate_flows_with_config(log_flows(log, args.flow_window), log.camera,
+                                               config, **options)
     write_estimates(out, estimates_to_columns(estimates))
     counts = Counter(e.status for e in estimates)
     detail = ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))

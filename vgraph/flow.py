@@ -25,6 +25,10 @@ class FrameFlow:
         Undistorted feature positions at ``t_s``.
     mu_dot, nu_dot : array, shape (N,)
         Feature image velocities at ``t_s``, 1/s.
+    flow_gain : float or None
+        Flow noise per unit position noise of these velocities, 1/s: the norm of the
+        difference's weights (:func:`flows_from_tracks`). None: the 3-point central
+        difference's, ``1 / (sqrt(2) dt)`` at the log's frame interval.
     """
 
     frame: int
@@ -34,11 +38,16 @@ class FrameFlow:
     nu: np.ndarray
     mu_dot: np.ndarray
     nu_dot: np.ndarray
+    flow_gain: float = None
 
     def __post_init__(self):
         # Validated once, here: every consumer may take the arrays as they are.
         self.frame = int(self.frame)
         self.t_s = float(self.t_s)
+        if self.flow_gain is not None:
+            self.flow_gain = float(self.flow_gain)
+            if not (np.isfinite(self.flow_gain) and self.flow_gain > 0):
+                raise ValueError(f"FrameFlow.flow_gain must be positive, got {self.flow_gain!r}")
         self.track_id = np.asarray(self.track_id, dtype=np.int64)
         for name in ("mu", "nu", "mu_dot", "nu_dot"):
             setattr(self, name, np.asarray(getattr(self, name), dtype=float))
@@ -59,7 +68,8 @@ class FrameFlow:
     def subset(self, index):
         """The same frame restricted to features ``index`` (mask or integer array)."""
         return FrameFlow(self.frame, self.t_s, self.track_id[index], self.mu[index],
-                         self.nu[index], self.mu_dot[index], self.nu_dot[index])
+                         self.nu[index], self.mu_dot[index], self.nu_dot[index],
+                         self.flow_gain)
 
 
 #: Observations farther outside the image than this share of its width (height) are dropped
@@ -86,6 +96,34 @@ MIN_CENTRAL_FEATURES = 5
 #: Orders of accuracy :func:`flows_from_tracks` offers: 3-point (2) and 5-point (4) central
 #: differences.
 DIFFERENCE_ORDERS = (2, 4)
+
+#: Frames per derivative :func:`flows_from_tracks` offers: 3 (the central difference of
+#: ``order``) and 7 (a cubic fitted by least squares, :func:`least_squares_weights`).
+FLOW_WINDOWS = (3, 7)
+
+
+def least_squares_weights(h, degree=3):
+    """Weights of the derivative at 0 of the polynomial fitted by least squares to samples.
+
+    Parameters
+    ----------
+    h : array, shape (N, M)
+        Each row's sample times relative to the instant of the derivative, s (M > degree).
+    degree : int
+
+    Returns
+    -------
+    w : array, shape (N, M)
+        ``sum_j w[:, j] x_j`` is the fitted polynomial's slope at 0, 1/s: exact for polynomials
+        of degree ``degree``. Over 7 uniform samples with degree 3 the weights are
+        (22, -67, -58, 0, 58, 67, -22) / (252 dt): error O(dt^4), like the 5-point central
+        difference, with 0.72 times the 3-point difference's noise for independent position
+        errors (the 5-point one has 1.34 times).
+    """
+    h = np.asarray(h, dtype=float)
+    scale = np.max(np.abs(h), axis=1, keepdims=True)       # conditioning: powers of h / scale
+    V = (h / scale)[:, :, None] ** np.arange(degree + 1)[None, None, :]
+    return np.linalg.pinv(V)[:, 1, :] / scale
 
 
 def central_weights(h):
@@ -117,7 +155,7 @@ def central_weights(h):
     return w
 
 
-def flows_from_tracks(tracks, camera, one_sided="fallback", order=2):
+def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
     """Optical flow of every tracked feature at every frame, by finite differences of its track.
 
     Pixels are undistorted and normalised with ``camera.normalise`` and mapped to the paper's
@@ -148,6 +186,15 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2):
         (1, -8, 0, 8, -1) / 12 against (-1, 0, 1) / 2), so it pays only where the flow's
         third derivative, not the pixel noise, sets the error: noise-free or near noise-free
         tracks (docs/tuning.md#the-noise-free-floor).
+    window : {3, 7}
+        7: a feature seen at the three previous and the three next frames gets the slope of a
+        cubic fitted to those 7 positions (:func:`least_squares_weights`; error O(dt^4), 0.72
+        times the 3-point difference's noise). A feature without them is left out of the
+        frame, so that a frame's flows share one noise level, except in a frame with fewer
+        than :data:`MIN_CENTRAL_FEATURES` such features (the log's first and last three
+        frames, a tracker restart), which gets the differences of ``window`` 3. Only with
+        ``order`` 2. Every frame's ``flow_gain`` then says its flows' noise per unit position
+        noise (docs/tuning.md, "A 7-frame derivative").
 
     Returns
     -------
@@ -167,6 +214,10 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2):
         raise ValueError(f"one_sided must be 'fallback', 'always' or 'never', got {one_sided!r}")
     if order not in DIFFERENCE_ORDERS:
         raise ValueError(f"order must be one of {DIFFERENCE_ORDERS}, got {order!r}")
+    if window not in FLOW_WINDOWS:
+        raise ValueError(f"window must be one of {FLOW_WINDOWS}, got {window!r}")
+    if window != 3 and order != 2:
+        raise ValueError(f"window {window} needs order 2, got order {order!r}")
     accuracy = order  # the name ``order`` is the sort below
     missing = [c for c in TRACK_COLUMNS if c not in tracks]
     if missing:
@@ -239,6 +290,10 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2):
             w = central_weights(t_s[c[:, None] + offsets] - t_s[c][:, None])
             mu_dot[c] = np.sum(w * mu_s[c[:, None] + offsets], axis=1)
             nu_dot[c] = np.sum(w * nu_s[c[:, None] + offsets], axis=1)
+    gain = None
+    if window == 7:
+        wide, gain = _least_squares_flows(fi_s, t_frame, central, has_prev, has_next, mu_s, nu_s,
+                                          mu_dot, nu_dot)
     back = np.flatnonzero(has_prev & ~has_next)
     mu_dot[back] = (mu_s[back] - mu_s[back - 1]) / h1[back]
     nu_dot[back] = (nu_s[back] - nu_s[back - 1]) / h1[back]
@@ -254,6 +309,9 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2):
     else:
         n_central = np.bincount(fi_s[central], minlength=len(frames_u))
         usable = central | ((has_prev | has_next) & (n_central[fi_s] < MIN_CENTRAL_FEATURES))
+    if window == 7:
+        n_wide = np.bincount(fi_s[wide], minlength=len(frames_u))
+        usable &= wide | (n_wide[fi_s] < MIN_CENTRAL_FEATURES)
     keep = np.flatnonzero(usable)
     keep = keep[np.argsort(fi_s[keep], kind="stable")]  # stable: tracks stay sorted
     bounds = np.searchsorted(fi_s[keep], np.arange(len(frames_u) + 1))
@@ -261,8 +319,51 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2):
     for k, f in enumerate(frames_u):
         s = keep[bounds[k]:bounds[k + 1]]
         out.append(FrameFlow(frame=int(f), t_s=float(t_frame[k]), track_id=tid_s[s],
-                             mu=mu_s[s], nu=nu_s[s], mu_dot=mu_dot[s], nu_dot=nu_dot[s]))
+                             mu=mu_s[s], nu=nu_s[s], mu_dot=mu_dot[s], nu_dot=nu_dot[s],
+                             flow_gain=gain[k] if gain is not None and np.isfinite(gain[k])
+                             else None))
     return out
+
+
+def _least_squares_flows(fi_s, t_frame, central, has_prev, has_next, mu_s, nu_s, mu_dot, nu_dot,
+                         half=3):
+    """:func:`flows_from_tracks`' 7-frame slopes, written into ``mu_dot``, ``nu_dot`` where a
+    row (sorted by track, then frame) has ``half`` linked neighbours either side.
+
+    Returns ``(wide, gain)``: those rows (bool, (n,)), and per frame the flow noise per unit
+    position noise of the flows it keeps (1/s, (n_frames,)): the weights' norm, or, in a
+    frame with too few wide rows, the 3-point difference's (one-sided at the log's ends).
+    """
+    n, n_frames = len(fi_s), len(t_frame)
+    wide = central.copy()
+    for s in range(1, half):
+        wide[s:] &= has_prev[:n - s]             # row j - s has a previous row too ...
+        wide[:n - s] &= has_next[s:]             # ... and row j + s a next one
+    wide[:half] = False
+    wide[n - half:] = False
+    offsets = np.arange(-half, half + 1)
+    # Linked neighbours are adjacent frames of the log: one set of weights per frame.
+    frames_ok = np.arange(half, n_frames - half)
+    w = np.full((n_frames, len(offsets)), np.nan)
+    if len(frames_ok):
+        w[frames_ok] = least_squares_weights(t_frame[frames_ok[:, None] + offsets]
+                                             - t_frame[frames_ok][:, None])
+    # A frame with too few wide rows keeps its 3-point differences, every feature of it.
+    n_wide = np.bincount(fi_s[wide], minlength=n_frames)
+    c = np.flatnonzero(wide & (n_wide[fi_s] >= MIN_CENTRAL_FEATURES))
+    if len(c):
+        wc = w[fi_s[c]]
+        mu_dot[c] = np.sum(wc * mu_s[c[:, None] + offsets], axis=1)
+        nu_dot[c] = np.sum(wc * nu_s[c[:, None] + offsets], axis=1)
+    gain = np.sqrt(np.sum(w * w, axis=1))
+    three = np.full(n_frames, np.nan)
+    if n_frames > 1:
+        a, b = np.diff(t_frame)[:-1], np.diff(t_frame)[1:]       # to the previous, next frame
+        three[1:-1] = np.sqrt((b / (a * (a + b))) ** 2 + ((b - a) / (a * b)) ** 2
+                              + (a / (b * (a + b))) ** 2)
+        three[0] = np.sqrt(2.0) / (t_frame[1] - t_frame[0])      # one-sided
+        three[-1] = np.sqrt(2.0) / (t_frame[-1] - t_frame[-2])
+    return wide, np.where(n_wide >= MIN_CENTRAL_FEATURES, gain, three)
 
 
 def mismatched_observations(track_id, frame_index, px):
@@ -312,6 +413,7 @@ def mismatched_observations(track_id, frame_index, px):
     return out
 
 
-def log_flows(log):
-    """:func:`flows_from_tracks` of a :class:`vgraph.datasets.flightlog.FlightLog`."""
-    return flows_from_tracks(log.tracks, log.camera)
+def log_flows(log, window=3):
+    """:func:`flows_from_tracks` of a :class:`vgraph.datasets.flightlog.FlightLog`, with
+    ``window`` frames per derivative."""
+    return flows_from_tracks(log.tracks, log.camera, window=window)

@@ -78,15 +78,17 @@ def estimate_flows(flows, camera, method="j3", mode="smoother", lag_s=1.0, max_f
     return estimator.estimate(flows, camera, progress=progress)
 
 
-def estimate_log(log, **kwargs):
+def estimate_log(log, flow_window=3, **kwargs):
     """Estimate every frame of a :class:`vgraph.datasets.flightlog.FlightLog`.
 
-    Keyword arguments as :func:`estimate_flows`. A long log's flows are computed in blocks
-    (:func:`vgraph.graph.chunked.log_flows_for`).
+    ``flow_window``: frames per flow derivative (:func:`vgraph.flow.flows_from_tracks`);
+    other keyword arguments as :func:`estimate_flows`. A long log's flows are computed in
+    blocks (:func:`vgraph.graph.chunked.log_flows_for`).
     """
     from vgraph.graph.chunked import log_flows_for
 
-    return estimate_flows(log_flows_for(log, **kwargs), log.camera, **kwargs)
+    return estimate_flows(log_flows_for(log, flow_window=flow_window, **kwargs), log.camera,
+                          **kwargs)
 
 
 class EstimatorRun(NamedTuple):

@@ -158,26 +158,27 @@ def frame_count(tracks):
     return int(np.count_nonzero(frame[1:] != frame[:-1])) + 1 if len(frame) else 0
 
 
-def log_flows_for(log, mode="smoother", max_features=None, **_):
-    """The flows an estimate of ``log`` in ``mode`` needs: a long log's (above
-    :data:`CHUNKED_ABOVE_FRAMES` frames, ``smoother``) thinned block by block
-    (:func:`thinned_flows`), any other's all of them (:func:`vgraph.flow.log_flows`)."""
+def log_flows_for(log, mode="smoother", max_features=None, flow_window=3, **_):
+    """The flows an estimate of ``log`` in ``mode`` needs, ``flow_window`` frames per
+    derivative: a long log's (above :data:`CHUNKED_ABOVE_FRAMES` frames, ``smoother``) thinned
+    block by block (:func:`thinned_flows`), any other's all of them
+    (:func:`vgraph.flow.log_flows`)."""
     from vgraph.flow import log_flows
 
     if mode != "smoother" or frame_count(log.tracks) <= CHUNKED_ABOVE_FRAMES:
-        return log_flows(log)
+        return log_flows(log, flow_window)
     params = GraphParameters() if max_features is None else GraphParameters(
         max_features=max_features)
-    return thinned_flows(log.tracks, log.camera, params)
+    return thinned_flows(log.tracks, log.camera, params, window=flow_window)
 
 
-def thinned_flows(tracks, camera, params=None, block_frames=250):
+def thinned_flows(tracks, camera, params=None, block_frames=250, window=3):
     """Flows of a long log's tracks computed a block of frames at a time, each frame thinned
     as :func:`prepare_log` thins it, so the whole log's flows are never held unthinned.
 
     ``flows_from_tracks`` of the whole table needs a dozen arrays of its length at once; a
     block's frames with their neighbours give exactly the same flows (a difference needs only
-    the previous and next frame). :func:`prepare_log` then keeps the same features (selection
+    ``window // 2`` frames either side). :func:`prepare_log` then keeps the same features (selection
     is idempotent), so an estimator sees the same log as from ``flows_from_tracks``.
 
     Parameters
@@ -191,6 +192,9 @@ def thinned_flows(tracks, camera, params=None, block_frames=250):
         Frames per block: ``flows_from_tracks`` peaks at about 260 bytes per row (the paper
         flight's tracks), 90 MB for 250 frames of 1,400 features; the whole 10-million-row
         log at once would take 2.6 GB.
+    window : {3, 7}
+        Frames per derivative (:func:`vgraph.flow.flows_from_tracks`); a block is computed
+        with ``window // 2`` neighbouring frames either side.
 
     Returns
     -------
@@ -207,10 +211,12 @@ def thinned_flows(tracks, camera, params=None, block_frames=250):
     out = []
     for a in range(0, n, block_frames):
         b = min(n, a + block_frames)
-        lo, hi = max(0, a - 1), min(n, b + 1)  # the neighbouring frames give the differences
+        # the neighbouring frames give the differences
+        lo, hi = max(0, a - window // 2), min(n, b + window // 2)
         rows = slice(int(starts[lo]), int(ends[hi - 1]))
         block = flows_from_tracks({c: np.asarray(tracks[c])[rows] for c in
-                                   ("frame", "t_s", "track_id", "x_px", "y_px")}, camera)
+                                   ("frame", "t_s", "track_id", "x_px", "y_px")}, camera,
+                                  window=window)
         for k, flow in enumerate(block[a - lo:a - lo + (b - a)], start=a):
             out.append(prepare_frame(k, flow.finite(), params, camera.R_body_paper).flow)
     return out

@@ -131,7 +131,7 @@ class TwoStageRun:
         body rates ``omegas`` of frames ``i .. j`` and stage one's direction ``t_mid`` at the
         middle frame (None: the body x axis)."""
         log, p = self.log, self.log.params
-        sigma_bearing = sigma_flow * np.sqrt(2.0) * log.dt_s[0]  # rad: pixel noise / focal
+        sigma_bearing = log.position_noise(sigma_flow)  # rad: pixel noise / focal
         return measure_chord(log.frames, log.R_body_paper, omegas, i, j, sigma_bearing,
                              p.robust_kernel, p.robust_threshold, t_mid)
 
@@ -140,7 +140,7 @@ class TwoStageRun:
         (:func:`~vgraph.graph.chords.measure_chords`), from stage one's ``rates`` (as
         :meth:`rates_of` gives them): ``{j: Chord or None}``."""
         log, p = self.log, self.log.params
-        sigma_bearing = sigma_flow * np.sqrt(2.0) * log.dt_s[0]  # rad: pixel noise / focal
+        sigma_bearing = log.position_noise(sigma_flow)  # rad: pixel noise / focal
         omegas = np.array([r[0] for r in rates])
         ends = range(lag, len(rates))
         chords = measure_chords(log.frames, log.R_body_paper,

@@ -13,9 +13,11 @@ from .initial import refined_guess
 from .parameters import FALLBACK_PIXEL_NOISE_PX, MIN_PIXEL_NOISE_PX, NOISE_SAMPLE_FRAMES
 
 
-def pixels_per_flow(focal_px, dt_s):
-    """Pixels of track noise per unit (1/s) of flow noise, ``f sqrt(2) dt``."""
-    return focal_px * np.sqrt(2.0) * dt_s
+def pixels_per_flow(focal_px, dt_s, flow_gain=None):
+    """Pixels of track noise per unit (1/s) of flow noise: ``f sqrt(2) dt`` for 3-point
+    central differences, ``f / flow_gain`` for flows that say their gain
+    (:attr:`vgraph.flow.FrameFlow.flow_gain`, 1/s)."""
+    return focal_px * np.sqrt(2.0) * dt_s if flow_gain is None else focal_px / flow_gain
 
 
 def robust_sigma(residuals, dof):
@@ -113,5 +115,5 @@ class CausalFlowNoise:
         log = self.log
         t = np.array([f.t_s for f in log.frames[:k + 1]])
         dt = float(np.median(np.diff(t))) if k > 0 else float(log.dt_s[0])
-        return estimated_flow_noise(log.frames[:k + 1], pixels_per_flow(log.focal_px, dt),
-                                    log.params)
+        return estimated_flow_noise(log.frames[:k + 1],
+                                    pixels_per_flow(log.focal_px, dt, log.flow_gain), log.params)

@@ -79,6 +79,10 @@ class PreparedLog:
         ``params.chord_lag_s`` resolved for the mode, s (0: no chords).
     rate_walk_huber : float
         ``params.rate_walk_huber`` resolved for the mode, step sigmas (``inf``: Gaussian).
+    flow_gain : float or None
+        The flows' noise per unit position noise, 1/s (the frames' median
+        :attr:`vgraph.flow.FrameFlow.flow_gain`); None: 3-point central differences,
+        ``1 / (sqrt(2) dt)``.
     flows : tuple of FrameFlow
         Every flow's finite features before thinning (what the track screening tests).
     left_out_mask : list of (array of bool or None)
@@ -97,6 +101,14 @@ class PreparedLog:
     flows: tuple = ()
     left_out_mask: list = field(default_factory=list)
     rate_walk_huber: float = np.inf
+    flow_gain: float = None
+
+    def position_noise(self, sigma_flow):
+        """Track position noise (rad: pixel noise / focal length) of flow noise ``sigma_flow``
+        (1/s): what a chord's rays carry."""
+        if self.flow_gain is None:
+            return sigma_flow * np.sqrt(2.0) * self.dt_s[0]
+        return sigma_flow / self.flow_gain
 
     @property
     def left_out(self):
@@ -153,7 +165,9 @@ def prepare_log(flows, camera, params, causal=False):
     R = camera.R_body_paper
     flows = tuple(flow.finite() for flow in flows)
     frames = [prepare_frame(k, flow, params, R) for k, flow in enumerate(flows)]
-    px_per_flow = pixels_per_flow(focal, dt_nominal)
+    gains = [f.flow_gain for f in flows if f.flow_gain is not None]
+    flow_gain = float(np.median(gains)) if gains else None
+    px_per_flow = pixels_per_flow(focal, dt_nominal, flow_gain)
     if params.pixel_noise_px is None and causal:
         # The first frame alone would not do: its flow is a one-sided difference, twice as
         # noisy (docs/tuning.md#graphparameterspixel_noise_px).
@@ -172,7 +186,7 @@ def prepare_log(flows, camera, params, causal=False):
     if walk is None:
         walk = CAUSAL_RATE_WALK_HUBER if causal else np.inf
     return PreparedLog(frames, R, dt, focal, sigma_flow, float(search), params,
-                       float(chord), flows, [None] * len(frames), float(walk))
+                       float(chord), flows, [None] * len(frames), float(walk), flow_gain)
 
 
 def prepare_frame(k, flow, params, R_body_paper):
