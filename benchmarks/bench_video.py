@@ -20,8 +20,8 @@ encoder this opencv-python-headless has, at a fixed bitrate of about 6 KB a fram
 Usage: ``python benchmarks/bench_video.py [--seconds 20] [--repeats 3] [--dir DIR]
 [--scenario paper --seed N] [--codec h264|mp4v|MJPG|VP90|FFV1] [--crf N]
 [--frame-format pgm|png]
-[--max-features N --window PX --levels N --refill-below F --fb-levels N]`` (the tracker's
-settings; default its defaults). A ``--dir`` that already holds the rendered flight (``png/``)
+[--max-features N --window PX --levels N --refill-below F --fb-levels N] [--flow-window 3|7]``
+(the tracker's settings, default its defaults; the estimate's frames per flow derivative). A ``--dir`` that already holds the rendered flight (``png/``)
 is reused (whatever ``--scenario`` and ``--seconds`` say).
 """
 import os
@@ -153,11 +153,11 @@ def write_calibration(camera, path):
     fs.release()
 
 
-def rates_rms(log_dir):
+def rates_rms(log_dir, flow_window=3):
     """Smoother estimates of a tracked log against its truth: RMS per rate and together, deg/s."""
     import vgraph
 
-    result = vgraph.evaluate(log_dir, vgraph.estimate(log_dir))
+    result = vgraph.evaluate(log_dir, vgraph.estimate(log_dir, flow_window=flow_window))
     rms = {q: float(np.rad2deg(result[q]["rms"])) for q in RATES}
     rms["pqr"] = float(np.sqrt(np.mean([rms[q] ** 2 for q in RATES])))
     return rms
@@ -185,6 +185,8 @@ def main():
     ap.add_argument("--levels", type=int)
     ap.add_argument("--refill-below", type=float)
     ap.add_argument("--fb-levels", type=int)
+    ap.add_argument("--flow-window", type=int, choices=(3, 7), default=3,
+                    help="frames per flow derivative in the estimates (default 3)")
     ap.add_argument("--codec", choices=sorted(CODECS), default="h264")
     ap.add_argument("--crf", type=int, default=DEFAULT_CRF,
                     help=f"h264 quality, x264's constant rate factor (default {DEFAULT_CRF})")
@@ -261,13 +263,13 @@ def main():
               f"({peaks[-1] / peaks[0]:.3f} x)", flush=True)
 
         shutil.copyfile(png / "truth.csv", log / "truth.csv")
-        mp4_rms = rates_rms(log)
+        mp4_rms = rates_rms(log, args.flow_window)
         ref = root / "pngtracked"
         shutil.rmtree(ref, ignore_errors=True)
         shutil.copytree(png, ref)
         (ref / "tracks.csv").unlink(missing_ok=True)
         track_log(ref, **options)
-        png_rms = rates_rms(ref)
+        png_rms = rates_rms(ref, args.flow_window)
         print("rates RMS, deg/s (smoother)   p       q       r       pqr")
         for name, r in ((f"{args.codec} import + track", mp4_rms),
                         ("PNG frames + track", png_rms)):

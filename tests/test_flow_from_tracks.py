@@ -63,27 +63,49 @@ def test_flow_matches_model_at_truth(synthetic_log, name, kwargs):
     assert n_central > 10 * n_one_sided  # all but the first and last frames, mostly
 
 
-def test_central_differences_converge_at_second_order(synthetic_log):
-    # One 120 fps log subsampled to 60 and 30 fps: same points, same truth.
-    log = synthetic_log(n_frames=121, fps=120.0, n_points=100)
+def _convergence_errors(log, flows_of, use):
+    """Flow errors at the synthetic truth of a 120 fps log subsampled to 60 and 30 fps (same
+    points, same truth): ``{step: {(frame, track_id): error}}`` for steps 1, 2, 4, over the
+    features ``use(flows, j, ff)`` selects in each frame (a mask, or None to skip it)."""
     errs = {}
     for step in (1, 2, 4):
         keep = log.tracks["frame"] % step == 0
-        tracks = {c: v[keep] for c, v in log.tracks.items()}
-        flows = flows_from_tracks(tracks, log.camera)
+        flows = flows_of({c: v[keep] for c, v in log.tracks.items()})
         e = {}
         for j, ff in enumerate(flows):
-            c = _central_mask(flows, j, ff)
-            if ff.frame % 4 or not c.any():
+            mask = use(flows, j, ff)
+            if mask is None or not np.any(mask):
                 continue
-            _, _, mu_dot, nu_dot, _ = _exact(log, ff.frame, ff.subset(c))
-            for tid, ei in zip(ff.track_id[c], np.hypot(ff.mu_dot[c] - mu_dot,
-                                                        ff.nu_dot[c] - nu_dot)):
-                e[(ff.frame, tid)] = ei
+            sub = ff.subset(mask)
+            _, _, mu_dot, nu_dot, _ = _exact(log, sub.frame, sub)
+            for tid, ei in zip(sub.track_id, np.hypot(sub.mu_dot - mu_dot, sub.nu_dot - nu_dot)):
+                e[(sub.frame, tid)] = ei
         errs[step] = e
+    return errs
+
+
+def _common(errs, at_least):
+    """The keys every step has (at least ``at_least``), and the errors (e1, e2, e4) there."""
     common = sorted(set(errs[1]) & set(errs[2]) & set(errs[4]))
-    assert len(common) > 500
-    e1, e2, e4 = (np.array([errs[s][key] for key in common]) for s in (1, 2, 4))
+    assert len(common) > at_least
+    return common, [np.array([errs[s][key] for key in common]) for s in (1, 2, 4)]
+
+
+def _interior(lo, hi, every=8, sides=0):
+    """``use`` for :func:`_convergence_errors`: every feature of frames ``lo .. hi`` that are
+    multiples of ``every`` and ``sides`` frames inside the log."""
+    def use(flows, j, ff):
+        ok = sides <= j < len(flows) - sides and ff.frame % every == 0 and lo <= ff.frame <= hi
+        return np.ones(len(ff), bool) if ok else None
+    return use
+
+
+def test_central_differences_converge_at_second_order(synthetic_log):
+    log = synthetic_log(n_frames=121, fps=120.0, n_points=100)
+    errs = _convergence_errors(
+        log, lambda tracks: flows_from_tracks(tracks, log.camera),
+        lambda flows, j, ff: None if ff.frame % 4 else _central_mask(flows, j, ff))
+    _, (e1, e2, e4) = _common(errs, 500)
     assert 3.5 < np.median(e2 / e1) < 4.5 and 3.5 < np.median(e4 / e2) < 4.5
 
 
@@ -91,27 +113,12 @@ def test_fourth_order_differences_converge_at_fourth_order(synthetic_log):
     # As above, with order=4: interior features (two neighbours each side) lose a factor ~16
     # per halving of dt, and are far closer to the truth than the 3-point differences.
     log = synthetic_log(n_frames=121, fps=120.0, n_points=100)
-    errs, errs2 = {}, {}
-    for step in (1, 2, 4):
-        keep = log.tracks["frame"] % step == 0
-        tracks = {c: v[keep] for c, v in log.tracks.items()}
-        e, e2 = {}, {}
-        f4, f2 = (flows_from_tracks(tracks, log.camera, order=o) for o in (4, 2))
-        for j in range(2, len(f4) - 2):
-            ff, ff2 = f4[j], f2[j]
-            if ff.frame % 8 or ff.frame < 16 or ff.frame > 104:
-                continue
-            _, _, mu_dot, nu_dot, _ = _exact(log, ff.frame, ff)
-            for tid, ei, ei2 in zip(ff.track_id, np.hypot(ff.mu_dot - mu_dot, ff.nu_dot - nu_dot),
-                                    np.hypot(ff2.mu_dot - mu_dot, ff2.nu_dot - nu_dot)):
-                e[(ff.frame, tid)], e2[(ff.frame, tid)] = ei, ei2
-        errs[step], errs2[step] = e, e2
-    common = sorted(set(errs[1]) & set(errs[2]) & set(errs[4]))
-    assert len(common) > 500
-    e1, e2, e4 = (np.array([errs[s][key] for key in common]) for s in (1, 2, 4))
+    use = _interior(16, 104, sides=2)
+    errs = _convergence_errors(log, lambda t: flows_from_tracks(t, log.camera, order=4), use)
+    common, (e1, e2, e4) = _common(errs, 500)
     assert 12.0 < np.median(e2 / e1) < 20.0 and 12.0 < np.median(e4 / e2) < 20.0
-    second = np.array([errs2[4][key] for key in common])
-    assert np.median(second / e4) > 10.0
+    second = _convergence_errors(log, lambda t: flows_from_tracks(t, log.camera), use)[4]
+    assert np.median(np.array([second[key] for key in common]) / e4) > 10.0
 
 
 def test_fourth_order_is_exact_on_quartic_tracks_with_uneven_steps():
@@ -384,19 +391,7 @@ def test_seven_frame_flow_noise_is_its_gain_times_the_position_noise():
 def test_seven_frame_flow_converges_at_fourth_order(synthetic_log):
     # As the 5-point test above: interior features lose a factor ~16 per halving of dt.
     log = synthetic_log(n_frames=121, fps=120.0, n_points=100)
-    errs = {}
-    for step in (1, 2, 4):
-        keep = log.tracks["frame"] % step == 0
-        tracks = {c: v[keep] for c, v in log.tracks.items()}
-        e = {}
-        for ff in flows_from_tracks(tracks, log.camera, window=7):
-            if ff.frame % 8 or ff.frame < 24 or ff.frame > 96:
-                continue
-            _, _, mu_dot, nu_dot, _ = _exact(log, ff.frame, ff)
-            for tid, ei in zip(ff.track_id, np.hypot(ff.mu_dot - mu_dot, ff.nu_dot - nu_dot)):
-                e[(ff.frame, tid)] = ei
-        errs[step] = e
-    common = sorted(set(errs[1]) & set(errs[2]) & set(errs[4]))
-    assert len(common) > 300
-    e1, e2, e4 = (np.array([errs[s][key] for key in common]) for s in (1, 2, 4))
+    errs = _convergence_errors(log, lambda t: flows_from_tracks(t, log.camera, window=7),
+                               _interior(24, 96))
+    _, (e1, e2, e4) = _common(errs, 300)
     assert 12.0 < np.median(e2 / e1) < 20.0 and 12.0 < np.median(e4 / e2) < 20.0
