@@ -123,7 +123,8 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
              for dim in {d for _, d in key_dims}}
     # lam -> the damping factors of every key, for the last few lam (it moves a decade a try)
     damping = {}
-    last = [None, None, None]  # the last try: its linear graph, its step's bytes, its result
+    # the last try: its linear graph, its step's bytes, its result, its step
+    last = [None, None, None, None]
 
     def damping_factors(lam):
         if lam not in damping:
@@ -138,21 +139,50 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
                 del damping[next(iter(damping))]  # the oldest: each holds a factor per key
         return damping[lam]
 
-    def propose(x, error, linear, lam):
+    def eliminate(linear, lam):
         damped = linear.clone()
         damped.push_back(damping_factors(lam))
         try:
-            delta = damped.optimize()
+            return damped.optimize()
         except RuntimeError:  # indefinite: damp harder
             return None
+
+    # The last rejected try of the current linearisation while damping harder leaves its step
+    # as it is: [linear graph, its step (vector), the try (candidate, predicted, cost), the
+    # largest lambda known to give the same step].
+    flat = [None, None, None, 0.0]
+
+    def propose(x, error, linear, lam):
+        if last[0] is linear and last[2] is not None and last[2][2] is not None:
+            # asked again at the same linearisation: the last try was rejected
+            if flat[0] is not linear or flat[2] is not last[2]:
+                flat[:] = linear, last[3], last[2], 0.0
+                if not _clearly_rejected(error, last[2]):
+                    flat[0] = None
+        elif last[0] is not linear:
+            flat[0] = None
+        if flat[0] is linear and lam <= flat[3]:
+            return flat[2]  # the rejected step again (bracketed below): rejected, no elimination
+        delta = eliminate(linear, lam)
+        if delta is None:
+            return None
+        vector = delta.vector()
         # After a rejected step LM damps ten times harder; while the damping is far below the
         # system's curvature the step comes out the same to the bit (up to 25 tries in a row
         # in a chunk's attitude pass), and so would its cost: not evaluated again.
-        step = delta.vector().tobytes()
+        step = vector.tobytes()
         if last[0] is linear and last[1] == step:
             return last[2]
+        if flat[0] is linear and _same_step(vector, flat[1]):
+            # Damped harder, the step is still the rejected one to ~1e-9 (not to the bit): its
+            # cost would be the same to far below the margin it was rejected by. The damping's
+            # effect on the step grows with lambda, so the largest lambda still giving it is
+            # bracketed (a few eliminations, not one per decade); every try up to it is
+            # rejected as this one.
+            flat[3] = _largest_same_step(lambda l: eliminate(linear, l), lam, flat[1])
+            return flat[2]
         candidate = x.retract(delta)
-        last[:] = linear, step, (candidate, error - linear.error(delta), None)
+        last[:] = linear, step, (candidate, error - linear.error(delta), None), vector
         return last[2]
 
     def evaluate(candidate):
@@ -169,6 +199,53 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
 
 def _first_not_none(value, fallback, *args):
     return fallback(*args) if value is None else value
+
+
+#: Two steps of one linearisation are the same step if they differ by less than this share of
+#: its length (2-norm): far above an elimination's rounding, far below a change of the step's
+#: cost that :data:`FLAT_MARGIN` could notice.
+FLAT_STEP_TOL = 1e-4
+#: A rejected step's gain ratio (actual over predicted decrease) at least this far below
+#: :data:`LM_MIN_MODEL_FIDELITY`: the same step again is rejected again without its cost.
+FLAT_MARGIN = 0.002
+
+
+def _same_step(a, b):
+    return float(np.linalg.norm(a - b)) <= FLAT_STEP_TOL * float(np.linalg.norm(b))
+
+
+def _clearly_rejected(error, attempt):
+    """Whether a try ``(candidate, predicted, cost)`` failed the gain test by
+    :data:`FLAT_MARGIN` (or predicted no decrease)."""
+    _, predicted, new_error = attempt
+    if not predicted > 0:
+        return True
+    return (error - new_error) / predicted < LM_MIN_MODEL_FIDELITY - FLAT_MARGIN
+
+
+def _largest_same_step(eliminate, lam, step):
+    """The largest ``lam * 10**k`` (k >= 0, at most :data:`LM_LAMBDA_MAX`) whose damped step
+    (``eliminate(lam) -> gtsam.VectorValues or None``) is still ``step`` (:func:`_same_step`),
+    given that ``lam``'s is, times ``1 + 1e-9`` (a bound to compare lambdas with).
+
+    In exact arithmetic the damped step's distance from a less damped one grows with lambda
+    (in the system's eigenbasis each component is scaled by ``h / (h + lambda)``), so the
+    lambdas giving the same step are one run from ``lam`` up: found by doubling the exponent,
+    then bisecting.
+    """
+    def same(k):
+        delta = eliminate(lam * 10.0 ** k)
+        return delta is not None and _same_step(delta.vector(), step)
+
+    top = int(np.floor(np.log10(LM_LAMBDA_MAX / lam) + 1e-9))  # lam * 10**top <= LM_LAMBDA_MAX
+    good, gap = 0, 1
+    while good + gap <= top and same(good + gap):
+        good, gap = good + gap, 2 * gap
+    bad = min(good + gap, top + 1)
+    while bad - good > 1:
+        mid = (good + bad) // 2
+        good, bad = (mid, bad) if same(mid) else (good, mid)
+    return lam * 10.0 ** good * (1.0 + 1e-9)
 
 
 def _dense_descent(x0, retract, dim, max_iterations):
