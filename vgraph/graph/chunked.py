@@ -137,8 +137,9 @@ class ChunkedSmoother(SmootherEstimator):
 
     def _solve(self, log, a, b):
         """Frames ``a .. b - 1`` of one chunk's log: the offline skeleton (track screening
-        included) over all its frames, reporting only those."""
-        return self._run(log, False)[a:b]
+        included) over all its frames, reporting only those (the overlap's own reports, e.g.
+        their frame-alone checks, would be dropped)."""
+        return self._run(log, False, range(a, b))
 
 
 def smooth(estimator, flows, camera, progress=False, checkpoint=None):

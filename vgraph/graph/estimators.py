@@ -271,11 +271,12 @@ class GraphEstimator:
         log = prepare_log(flows, camera, self.params, causal=self.causal)
         return self._run(log, progress)
 
-    def _run(self, log, progress):
+    def _run(self, log, progress, reported=None):
         """The offline skeleton: stage one over every frame; the track screening (stage one
         again without the inconsistent tracks, until the set of them settles); with chords,
         stage one again with their measured rotations (:mod:`vgraph.graph.attitude`); stage
-        two."""
+        two. The FrameEstimates of the frames ``reported`` (a range; default all), in order:
+        a chunk of a long log reports its middle alone (:mod:`vgraph.graph.chunked`)."""
         K, sigma = len(log.frames), log.sigma_flow
         run, rates = self._rates(log, progress, "rates")
         chords = run.chords_ending(rates, sigma)
@@ -308,7 +309,7 @@ class GraphEstimator:
         for k in progress_steps(K, "wind angles", progress):
             run.add_angles(k, sigma, *rates[k], extra=chords.get(k, ()))
         out = []
-        for k in range(K):
+        for k in range(K) if reported is None else reported:
             est = run.report(k, rates[k][0], rates[k][2], rates[k][1], sigma)
             # stage two's chords may carry a direction the frame's own flow rejects: say so
             off = offline_disagreement(log.frames[k], sigma, log.params, rates[k][0],
