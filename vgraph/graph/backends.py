@@ -140,7 +140,9 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
         return damping[lam]
 
     def eliminate(linear, lam):
-        damped = linear.clone()
+        # the linear graph's factors shared, not copied (the same factors in the same order)
+        damped = gtsam.GaussianFactorGraph()
+        damped.push_back(linear)
         damped.push_back(damping_factors(lam))
         try:
             return damped.optimize()
