@@ -666,12 +666,15 @@ def stacked_rows(s_, R, whiten, kernel, k, w, t, B, want_h):
         de_dw = [x * inv_s for x in de_dw]
         de_dt = [(x - e * d) * inv_s for x, d in zip(de_dt, ds_dt)]
     de_dw = [x * scale for x in de_dw]
-    # to body axes, written out: a (M, 3) @ (3, 3) product is BLAS-threaded
-    row_w = np.column_stack([R[i, 0] * de_dw[0] + R[i, 1] * de_dw[1] + R[i, 2] * de_dw[2]
-                             for i in range(3)])
+    # to body axes, written out: a (M, 3) @ (3, 3) product is BLAS-threaded (columns filled
+    # in place: np.column_stack's checks cost more than the arithmetic at a few hundred rows)
+    row_w = np.empty((len(rows), 3))
+    for i in range(3):
+        row_w[:, i] = R[i, 0] * de_dw[0] + R[i, 1] * de_dw[1] + R[i, 2] * de_dw[2]
     de_dt = [x * scale for x in de_dt]
-    row_t = np.column_stack([de_dt[0] * B[0] + de_dt[1] * B[2] + de_dt[2] * B[4],
-                             de_dt[0] * B[1] + de_dt[1] * B[3] + de_dt[2] * B[5]])
+    row_t = np.empty((len(rows), 2))
+    row_t[:, 0] = de_dt[0] * B[0] + de_dt[1] * B[2] + de_dt[2] * B[4]
+    row_t[:, 1] = de_dt[0] * B[1] + de_dt[1] * B[3] + de_dt[2] * B[5]
     return rows, row_w, row_t
 
 
