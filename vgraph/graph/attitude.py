@@ -21,7 +21,7 @@ from gtsam.symbol_shorthand import W
 
 from vgraph.factors import track_factors as tf
 
-from .chords import attitude_chain
+from .chords import attitude_chains
 
 #: Sigma of the first attitude's prior, rad: it only fixes the gauge (nothing else sees it).
 GAUGE_SIGMA_RAD = 1e-3
@@ -95,10 +95,16 @@ def unexplained_frames(chords, omegas, t_s, R_body_paper):
     set of int
     """
     Rb = np.asarray(R_body_paper, float)
+    chords = list(chords)
+    ends = {}  # each chord's integrated rotation, the chords of a length integrated together
+    for length in {c.j - c.i + 1 for c in chords}:
+        group = [c for c in chords if c.j - c.i + 1 == length]
+        chains = attitude_chains(np.array([omegas[c.i:c.j + 1] for c in group]),
+                                 np.array([t_s[c.i:c.j + 1] for c in group]))
+        ends.update((id(c), chain[-1]) for c, chain in zip(group, chains))
     out = set()
     for c in chords:
-        chain = attitude_chain(omegas[c.i:c.j + 1], t_s[c.i:c.j + 1])
-        predicted = Rb.T @ chain[-1] @ Rb  # camera i from camera j
+        predicted = Rb.T @ ends[id(c)] @ Rb  # camera i from camera j
         e = gtsam.Rot3.Logmap(gtsam.Rot3(predicted.T @ c.Q))
         if e @ np.linalg.solve(c.cov_Q, e) > UNEXPLAINED_CHI2:
             out.update(range(c.i, c.j + 1))

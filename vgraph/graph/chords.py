@@ -50,14 +50,25 @@ def attitude_chain(omegas, t_s):
     -------
     array, shape (K, 3, 3)
     """
+    return attitude_chains(np.asarray(omegas, dtype=float)[None],
+                           np.asarray(t_s, dtype=float)[None])[0]
+
+
+def attitude_chains(omegas, t_s):
+    """:func:`attitude_chain` of several stretches of the same length at once: omegas (P, K, 3)
+    rad/s, t_s (P, K) s -> (P, K, 3, 3); each stretch's the same bytes as alone (the same
+    products in the same order, over the stretches together)."""
     w = np.asarray(omegas, dtype=float)
-    dt = np.diff(np.asarray(t_s, dtype=float))[:, None]
+    P, K = w.shape[:2]
+    dt = np.diff(np.asarray(t_s, dtype=float), axis=1)[..., None]
     # tf.rotation_increment of every step at once
-    theta = 0.5 * dt * (w[:-1] + w[1:]) + dt * dt / 12.0 * np.cross(w[:-1], w[1:])
-    R = [np.eye(3)]
-    for step in _expmaps(theta):
-        R.append(R[-1] @ step)
-    return np.array(R)
+    theta = 0.5 * dt * (w[:, :-1] + w[:, 1:]) + dt * dt / 12.0 * np.cross(w[:, :-1], w[:, 1:])
+    steps = _expmaps(theta.reshape(-1, 3)).reshape(P, K - 1, 3, 3)
+    R = np.empty((P, K, 3, 3))
+    R[:, 0] = np.eye(3)
+    for m in range(1, K):
+        R[:, m] = R[:, m - 1] @ steps[:, m - 1]
+    return R
 
 
 def tangent_basis(c):
@@ -297,8 +308,18 @@ def measure_chords(frames, R_body_paper, omegas, pairs, sigma_bearing, kernel, k
         One per pair, in order.
     """
     R = R_body_paper
-    setups = [_chord_setup(frames, R, w, i, j, d)
-              for w, (i, j), d in zip(omegas, pairs, directions_mid)]
+    times = [np.array([f.t_s for f in frames[i:j + 1]]) for i, j in pairs]
+    chains = [None] * len(pairs)
+    by_length = {}  # the pairs' attitude chains integrated together, pairs of a length at once
+    for p, (i, j) in enumerate(pairs):
+        by_length.setdefault(j - i + 1, []).append(p)
+    for group in by_length.values():
+        integrated = attitude_chains(np.array([np.asarray(omegas[p], float) for p in group]),
+                                     np.array([times[p] for p in group]))
+        for p, chain in zip(group, integrated):
+            chains[p] = chain
+    setups = [_chord_setup(frames, R, chain, i, j, d, t)
+              for chain, (i, j), d, t in zip(chains, pairs, directions_mid, times)]
     solvable = [x for x in setups if x is not None]
     solved = iter(pair_chords([x[0] for x in solvable], [x[1] for x in solvable],
                               [x[2][-1] for x in solvable], [x[3] for x in solvable],
@@ -324,10 +345,11 @@ def measure_chords(frames, R_body_paper, omegas, pairs, sigma_bearing, kernel, k
     return out
 
 
-def _chord_setup(frames, R, omegas, i, j, direction_mid):
+def _chord_setup(frames, R, chain, i, j, direction_mid, t):
     """(m_i, m_j, Q (j - i + 1, 3, 3), c0, t) of a pair's solve, or None (too few tracks or a
     frame without features): the common tracks' rays, camera i from each camera m from the
-    rates, the starting chord and the frames' times."""
+    rates' attitude ``chain`` (:func:`attitude_chain`), the starting chord and the frames'
+    times ``t``."""
     fi, fj = frames[i], frames[j]
     if not (fi.ok and fj.ok):
         return None
@@ -338,9 +360,8 @@ def _chord_setup(frames, R, omegas, i, j, direction_mid):
         keep = np.linspace(0, len(a) - 1, MAX_CHORD_TRACKS).round().astype(int)
         a, b = a[keep], b[keep]
     m_i, m_j = _unit_rays(fi.flow, a), _unit_rays(fj.flow, b)
-    t = np.array([f.t_s for f in frames[i:j + 1]])
     # camera i from camera m, for every m in i..j (attitudes relative to frame i)
-    Q = np.einsum("ab,mbc,cd->mad", R.T, attitude_chain(np.asarray(omegas, float), t), R)
+    Q = np.einsum("ab,mbc,cd->mad", R.T, chain, R)
     forward = R.T @ np.array([1.0, 0.0, 0.0]) if direction_mid is None else direction_mid
     mid = Q[(j - i) // 2] @ forward
     n = tf.cross_rows(m_i, m_j @ Q[-1].T)
