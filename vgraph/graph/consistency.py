@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from .initial import (direction_of_wind_angles, frame_losses, refined_guess,
-                      wind_angles_of_direction)
+                      refined_guesses, wind_angles_of_direction)
 from .parameters import DEFAULT_VALLEY_SEARCH_DEG
 
 #: Chi-square (twice the robust loss) by which the frame alone must beat the window's answer
@@ -54,14 +54,15 @@ def frame_disagreement(frame, sigma_flow, params, omega_body, t_cam):
         return None
     R = frame.R_body_paper
     alpha, beta = wind_angles_of_direction(t_cam, R)
-    starts = [(omega_body, R.T @ direction_of_wind_angles((alpha + s, beta)))
-              for s in (VALLEY_STEP_RAD, -VALLEY_STEP_RAD)]
+    # the two pitched starts share the rates: solved together (the same bytes as one by one)
+    solved = refined_guesses(frame, sigma_flow, params, omega_body,
+                             [R.T @ direction_of_wind_angles((alpha + s, beta))
+                              for s in (VALLEY_STEP_RAD, -VALLEY_STEP_RAD)])
     if frame.j3_guess is not None:
-        starts.append(frame.j3_guess)
+        solved.append(refined_guess(frame, sigma_flow, params, *frame.j3_guess))
     own = 2.0 * float(np.sum(frame_losses(frame, sigma_flow, params, omega_body, t_cam)))
     best = None
-    for start in starts:
-        omega_f, t_f = refined_guess(frame, sigma_flow, params, *start)
+    for omega_f, t_f in solved:
         cost = 2.0 * float(np.sum(frame_losses(frame, sigma_flow, params, omega_f, t_f)))
         if best is None or cost < best[0]:
             best = (cost, omega_f, t_f)
