@@ -175,12 +175,13 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
         step = vector.tobytes()
         if last[0] is linear and last[1] == step:
             return last[2]
-        if flat[0] is linear and _same_step(vector, flat[1]):
-            # Damped harder, the step is still the rejected one to ~1e-9 (not to the bit): its
-            # cost would be the same to far below the margin it was rejected by. The damping's
-            # effect on the step grows with lambda, so the largest lambda still giving it is
-            # bracketed (a few eliminations, not one per decade); every try up to it is
-            # rejected as this one.
+        change = _step_change(vector, flat[1]) if flat[0] is linear else np.inf
+        if change <= FLAT_STEP_TOL:
+            # Damped harder, the step is still the rejected one to FLAT_STEP_TOL (not to the
+            # bit): its cost would be the same to far below the margin it was rejected by. The
+            # damping's effect on the step grows with lambda, so the largest lambda still
+            # giving it is found (an elimination or two, not one per decade); every try up to
+            # it is rejected as this one.
             flat[3] = _largest_same_step(lambda l: eliminate(linear, l), lam, flat[1])
             return flat[2]
         candidate = x.retract(delta)
@@ -212,8 +213,9 @@ FLAT_STEP_TOL = 1e-4
 FLAT_MARGIN = 0.002
 
 
-def _same_step(a, b):
-    return float(np.linalg.norm(a - b)) <= FLAT_STEP_TOL * float(np.linalg.norm(b))
+def _step_change(a, b):
+    """How far step ``a`` lies from step ``b``, as a share of ``b``'s length (2-norm)."""
+    return float(np.linalg.norm(a - b)) / max(float(np.linalg.norm(b)), 1e-300)
 
 
 def _clearly_rejected(error, attempt):
@@ -227,26 +229,38 @@ def _clearly_rejected(error, attempt):
 
 def _largest_same_step(eliminate, lam, step):
     """The largest ``lam * 10**k`` (k >= 0, at most :data:`LM_LAMBDA_MAX`) whose damped step
-    (``eliminate(lam) -> gtsam.VectorValues or None``) is still ``step`` (:func:`_same_step`),
-    given that ``lam``'s is, times ``1 + 1e-9`` (a bound to compare lambdas with).
+    (``eliminate(lam) -> gtsam.VectorValues or None``) is still ``step`` (within
+    :data:`FLAT_STEP_TOL`, :func:`_step_change`), given that ``lam``'s is; times ``1 + 1e-9``
+    (a bound to compare lambdas with).
 
     In exact arithmetic the damped step's distance from a less damped one grows with lambda
     (in the system's eigenbasis each component is scaled by ``h / (h + lambda)``), so the
-    lambdas giving the same step are one run from ``lam`` up: found by doubling the exponent,
-    then bisecting.
+    lambdas giving the same step are one run from ``lam`` up. The exponent is doubled until
+    the distance is well above the rounding (1e-12); while lambda is far below the curvature
+    the distance grows in proportion to it, which says where the run ends: that lambda is
+    checked (a decade lower until it holds). A run ended before that is bisected.
     """
-    def same(k):
+    def change(k):
         delta = eliminate(lam * 10.0 ** k)
-        return delta is not None and _same_step(delta.vector(), step)
+        return np.inf if delta is None else _step_change(delta.vector(), step)
 
     top = int(np.floor(np.log10(LM_LAMBDA_MAX / lam) + 1e-9))  # lam * 10**top <= LM_LAMBDA_MAX
     good, gap = 0, 1
-    while good + gap <= top and same(good + gap):
-        good, gap = good + gap, 2 * gap
+    while good + gap <= top:
+        probe = good + gap
+        ch = change(probe)
+        if ch > FLAT_STEP_TOL:
+            break
+        good, gap = probe, 2 * gap
+        if ch >= 1e-12:  # measurable: extrapolate in proportion to lambda, then check
+            k = min(top, good + int(np.floor(np.log10(FLAT_STEP_TOL / ch))))
+            while k > good and change(k) > FLAT_STEP_TOL:
+                k -= 1
+            return lam * 10.0 ** k * (1.0 + 1e-9)
     bad = min(good + gap, top + 1)
     while bad - good > 1:
         mid = (good + bad) // 2
-        good, bad = (mid, bad) if same(mid) else (good, mid)
+        good, bad = (mid, bad) if change(mid) <= FLAT_STEP_TOL else (good, mid)
     return lam * 10.0 ** good * (1.0 + 1e-9)
 
 
