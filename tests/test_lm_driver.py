@@ -180,3 +180,73 @@ def test_stage_ones_fast_cost_is_its_graphs_error():
     plain = levenberg_marquardt(graph, values, params)
     fast = levenberg_marquardt(graph, values, params, cost=stage.cost)
     np.testing.assert_allclose(graph.error(fast), graph.error(plain), rtol=1e-12)
+
+
+def _stiff_ring(rng):
+    """Three stiff range factors and a loose prior on one point: Gauss-Newton steps overshoot
+    the rings, and damping harder leaves a rejected step as it is for many decades."""
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for _ in range(3):
+        graph.add(gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(1, 1e-3), [X(0)],
+                                     partial(_range_error, rng.normal(size=3) * 3)))
+    graph.add(gtsam.PriorFactorVector(X(0), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 1e3)))
+    values.insert(X(0), rng.normal(size=3) * 2)
+    return graph, values
+
+
+def test_rejected_steps_that_damping_leaves_alone_are_not_solved_again(monkeypatch):
+    """The driver's skip of tries whose step is the rejected one's (backends.FLAT_STEP_TOL)
+    ends every solve at the same bytes as trying each lambda, with fewer eliminations."""
+    from vgraph.graph import backends
+
+    solves = [0]
+    optimize = gtsam.GaussianFactorGraph.optimize
+
+    def counted(self, *args):
+        solves[0] += 1
+        return optimize(self, *args)
+
+    monkeypatch.setattr(gtsam.GaussianFactorGraph, "optimize", counted)
+    params = GraphParameters(max_iterations=100)
+    counts = {"skip": 0, "every lambda": 0}
+    for seed in range(10):
+        graph, values = _stiff_ring(np.random.default_rng(seed))
+        results = {}
+        for name, tol in (("skip", backends.FLAT_STEP_TOL), ("every lambda", -1.0)):
+            monkeypatch.setattr(backends, "FLAT_STEP_TOL", tol)
+            solves[0] = 0
+            results[name] = levenberg_marquardt(graph, values, params, free_dims=1)
+            counts[name] += solves[0]
+        assert (results["skip"].atVector(X(0)).tobytes()
+                == results["every lambda"].atVector(X(0)).tobytes())
+    assert counts["skip"] < 0.85 * counts["every lambda"], counts
+
+
+def test_the_run_of_unchanged_damped_steps_is_found():
+    """_largest_same_step on a diagonal system (exact damped steps): every decade up to the
+    lambda it gives keeps the step within FLAT_STEP_TOL, the decade above it (or the one after)
+    does not, in a few eliminations (not one per decade)."""
+    from vgraph.graph import backends
+
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        h = 10.0 ** rng.uniform(-4, 6, size=8)  # curvatures
+        g = rng.normal(size=8)
+        solves = []
+
+        def eliminate(lam):
+            solves.append(lam)
+            return type("Delta", (), {"vector": lambda self: -g / (h + lam)})()
+
+        lam0 = 10.0 ** rng.integers(-40, -10)
+        step = -g / (h + lam0 / 10.0)  # the rejected step, a decade less damped
+        change = backends._step_change
+        assert change(-g / (h + lam0), step) <= backends.FLAT_STEP_TOL
+        top = backends._largest_same_step(eliminate, lam0, step)
+        assert len(solves) <= 10 < np.log10(backends.LM_LAMBDA_MAX / lam0)
+        k = 0
+        while lam0 * 10.0 ** k <= top:
+            assert change(-g / (h + lam0 * 10.0 ** k), step) <= backends.FLAT_STEP_TOL
+            k += 1
+        if lam0 * 10.0 ** (k + 1) <= backends.LM_LAMBDA_MAX:
+            assert change(-g / (h + lam0 * 10.0 ** (k + 1)), step) > backends.FLAT_STEP_TOL
