@@ -209,10 +209,11 @@ def test_rejected_steps_that_damping_leaves_alone_are_not_solved_again(monkeypat
     monkeypatch.setattr(gtsam.GaussianFactorGraph, "optimize", counted)
     params = GraphParameters(max_iterations=100)
     counts = {"skip": 0, "every lambda": 0}
+    tols = (("skip", backends.FLAT_STEP_TOL), ("every lambda", -1.0))
     for seed in range(10):
         graph, values = _stiff_ring(np.random.default_rng(seed))
         results = {}
-        for name, tol in (("skip", backends.FLAT_STEP_TOL), ("every lambda", -1.0)):
+        for name, tol in tols:
             monkeypatch.setattr(backends, "FLAT_STEP_TOL", tol)
             solves[0] = 0
             results[name] = levenberg_marquardt(graph, values, params, free_dims=1)
