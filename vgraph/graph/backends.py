@@ -205,8 +205,10 @@ def _first_not_none(value, fallback, *args):
 
 
 #: Two steps of one linearisation are the same step if they differ by less than this share of
-#: its length (2-norm): far above an elimination's rounding, far below a change of the step's
-#: cost that :data:`FLAT_MARGIN` could notice.
+#: the rejected one's length (2-norm). A step's cost moves with it smoothly: on the long log's
+#: attitude passes a change of 7e-5 moved a rejected step's gain by 3e-6 cost units against
+#: a predicted gain of 4.6 (gain ratio 5e-7), far inside :data:`FLAT_MARGIN` (docs/tuning.md,
+#: "End to end", session 8).
 FLAT_STEP_TOL = 1e-4
 #: A rejected step's gain ratio (actual over predicted decrease) at least this far below
 #: :data:`LM_MIN_MODEL_FIDELITY`: the same step again is rejected again without its cost.
