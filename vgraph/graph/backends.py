@@ -164,7 +164,7 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
         elif last[0] is not linear:
             flat[0] = None
         if flat[0] is linear and lam <= flat[3]:
-            return flat[2]  # the rejected step again (bracketed below): rejected, no elimination
+            return flat[2]  # the rejected step again (found below): rejected, no elimination
         delta = eliminate(linear, lam)
         if delta is None:
             return None
