@@ -123,7 +123,8 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
              for dim in {d for _, d in key_dims}}
     # lam -> the damping factors of every key, for the last few lam (it moves a decade a try)
     damping = {}
-    last = [None, None, None]  # the last try: its linear graph, its step's bytes, its result
+    # the last try: its linear graph, its step's bytes, its result, its step
+    last = [None, None, None, None]
 
     def damping_factors(lam):
         if lam not in damping:
@@ -138,21 +139,53 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
                 del damping[next(iter(damping))]  # the oldest: each holds a factor per key
         return damping[lam]
 
-    def propose(x, error, linear, lam):
-        damped = linear.clone()
+    def eliminate(linear, lam):
+        # the linear graph's factors shared, not copied (the same factors in the same order)
+        damped = gtsam.GaussianFactorGraph()
+        damped.push_back(linear)
         damped.push_back(damping_factors(lam))
         try:
-            delta = damped.optimize()
+            return damped.optimize()
         except RuntimeError:  # indefinite: damp harder
             return None
+
+    # The last rejected try of the current linearisation while damping harder leaves its step
+    # as it is: [linear graph, its step (vector), the try (candidate, predicted, cost), the
+    # largest lambda known to give the same step].
+    flat = [None, None, None, 0.0]
+
+    def propose(x, error, linear, lam):
+        if last[0] is linear and last[2] is not None and last[2][2] is not None:
+            # asked again at the same linearisation: the last try was rejected
+            if flat[0] is not linear or flat[2] is not last[2]:
+                flat[:] = linear, last[3], last[2], 0.0
+                if not _clearly_rejected(error, last[2]):
+                    flat[0] = None
+        elif last[0] is not linear:
+            flat[0] = None
+        if flat[0] is linear and lam <= flat[3]:
+            return flat[2]  # the rejected step again (found below): rejected, no elimination
+        delta = eliminate(linear, lam)
+        if delta is None:
+            return None
+        vector = delta.vector()
         # After a rejected step LM damps ten times harder; while the damping is far below the
         # system's curvature the step comes out the same to the bit (up to 25 tries in a row
         # in a chunk's attitude pass), and so would its cost: not evaluated again.
-        step = delta.vector().tobytes()
+        step = vector.tobytes()
         if last[0] is linear and last[1] == step:
             return last[2]
+        change = _step_change(vector, flat[1]) if flat[0] is linear else np.inf
+        if change <= FLAT_STEP_TOL:
+            # Damped harder, the step is still the rejected one to FLAT_STEP_TOL (not to the
+            # bit): its cost would be the same to far below the margin it was rejected by. The
+            # damping's effect on the step grows with lambda, so the largest lambda still
+            # giving it is found (an elimination or two, not one per decade); every try up to
+            # it is rejected as this one.
+            flat[3] = _largest_same_step(lambda l: eliminate(linear, l), lam, flat[1])
+            return flat[2]
         candidate = x.retract(delta)
-        last[:] = linear, step, (candidate, error - linear.error(delta), None)
+        last[:] = linear, step, (candidate, error - linear.error(delta), None), vector
         return last[2]
 
     def evaluate(candidate):
@@ -169,6 +202,68 @@ def levenberg_marquardt(graph, values, params, free_dims=None, cost=None):
 
 def _first_not_none(value, fallback, *args):
     return fallback(*args) if value is None else value
+
+
+#: Two steps of one linearisation are the same step if they differ by less than this share of
+#: the rejected one's length (2-norm). A step's cost moves with it smoothly: on the long log's
+#: attitude passes a change of 7e-5 moved a rejected step's gain by 3e-6 cost units against
+#: a predicted gain of 4.6 (gain ratio 5e-7), far inside :data:`FLAT_MARGIN` (docs/tuning.md,
+#: "End to end", session 8).
+FLAT_STEP_TOL = 1e-4
+#: A rejected step's gain ratio (actual over predicted decrease) at least this far below
+#: :data:`LM_MIN_MODEL_FIDELITY`: the same step again is rejected again without its cost.
+FLAT_MARGIN = 0.002
+
+
+def _step_change(a, b):
+    """How far step ``a`` lies from step ``b``, as a share of ``b``'s length (2-norm)."""
+    return float(np.linalg.norm(a - b)) / max(float(np.linalg.norm(b)), 1e-300)
+
+
+def _clearly_rejected(error, attempt):
+    """Whether a try ``(candidate, predicted, cost)`` failed the gain test by
+    :data:`FLAT_MARGIN` (or predicted no decrease)."""
+    _, predicted, new_error = attempt
+    if not predicted > 0:
+        return True
+    return (error - new_error) / predicted < LM_MIN_MODEL_FIDELITY - FLAT_MARGIN
+
+
+def _largest_same_step(eliminate, lam, step):
+    """The largest ``lam * 10**k`` (k >= 0, at most :data:`LM_LAMBDA_MAX`) whose damped step
+    (``eliminate(lam) -> gtsam.VectorValues or None``) is still ``step`` (within
+    :data:`FLAT_STEP_TOL`, :func:`_step_change`), given that ``lam``'s is; times ``1 + 1e-9``
+    (a bound to compare lambdas with).
+
+    In exact arithmetic the damped step's distance from a less damped one grows with lambda
+    (in the system's eigenbasis each component is scaled by ``h / (h + lambda)``), so the
+    lambdas giving the same step are one run from ``lam`` up. The exponent is doubled until
+    the distance is well above the rounding (1e-12); while lambda is far below the curvature
+    the distance grows in proportion to it, which says where the run ends: that lambda is
+    checked (a decade lower until it holds). A run ended before that is bisected.
+    """
+    def change(k):
+        delta = eliminate(lam * 10.0 ** k)
+        return np.inf if delta is None else _step_change(delta.vector(), step)
+
+    top = int(np.floor(np.log10(LM_LAMBDA_MAX / lam) + 1e-9))  # lam * 10**top <= LM_LAMBDA_MAX
+    good, gap = 0, 1
+    while good + gap <= top:
+        probe = good + gap
+        ch = change(probe)
+        if ch > FLAT_STEP_TOL:
+            break
+        good, gap = probe, 2 * gap
+        if ch >= 1e-12:  # measurable: extrapolate in proportion to lambda, then check
+            k = min(top, good + int(np.floor(np.log10(FLAT_STEP_TOL / ch))))
+            while k > good and change(k) > FLAT_STEP_TOL:
+                k -= 1
+            return lam * 10.0 ** k * (1.0 + 1e-9)
+    bad = min(good + gap, top + 1)
+    while bad - good > 1:
+        mid = (good + bad) // 2
+        good, bad = (mid, bad) if change(mid) <= FLAT_STEP_TOL else (good, mid)
+    return lam * 10.0 ** good * (1.0 + 1e-9)
 
 
 def _dense_descent(x0, retract, dim, max_iterations):
