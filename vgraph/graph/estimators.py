@@ -27,8 +27,8 @@ from .noise import CausalFlowNoise
 from .parameters import (NOISE_WARMUP_S, SCREENING_PASSES, SCREENING_SETTLED,
                          GraphParameters)
 from .prepare import prepare_log
-from .screening import (SCREENING_CHORD_LAG_S, CausalScreening, contaminated,
-                        inconsistent_tracks, untouched_frames)
+from .screening import (SCREENING_CHORD_LAG_S, CausalScreening, causal_screening_lag_s,
+                        contaminated, inconsistent_tracks, untouched_frames)
 from .rates import RateStage
 from .wind_angles import WindAngleStage
 
@@ -175,10 +175,10 @@ class TwoStageRun:
             return []
         return self.chord_factors(k - lag, k, *self._window_rates(k - lag, k), sigma_flow)
 
-    def screening_chord_ending_at(self, k, sigma_flow):
-        """The screening's chord (:meth:`screening_chords`) ending at frame ``k``, or None:
-        causal."""
-        lag = self.screening_lag_frames()
+    def screening_chord_ending_at(self, k, sigma_flow, lag_s=SCREENING_CHORD_LAG_S):
+        """The screening's chord (:meth:`screening_chords`, over ``lag_s`` s) ending at frame
+        ``k``, or None: causal."""
+        lag = self.screening_lag_frames(lag_s)
         if k - lag < 0:
             return None
         return self.chord_between(k - lag, k, *self._window_rates(k - lag, k), sigma_flow)
@@ -191,9 +191,9 @@ class TwoStageRun:
         mid = (i + k) // 2
         return omegas, (est.atUnit3(T(mid)).point3() if self.log.frames[mid].ok else None)
 
-    def screening_lag_frames(self):
-        """Frames between a screening chord's two ends."""
-        return max(2, int(round(SCREENING_CHORD_LAG_S / self.log.dt_s[0])))
+    def screening_lag_frames(self, lag_s=SCREENING_CHORD_LAG_S):
+        """Frames between a screening chord's two ends, ``lag_s`` s apart."""
+        return max(2, int(round(lag_s / self.log.dt_s[0])))
 
     def chords_ending(self, rates, sigma_flow):
         """``{j: chord factors of the pair (j - lag, j)}`` from stage one's ``rates`` (as
@@ -398,6 +398,7 @@ class FixedLagEstimator(GraphEstimator):
         run = TwoStageRun(log, self.backend(), self.backend())
         noise = CausalFlowNoise(log, self.noise_warmup_s)
         screening = CausalScreening(log)
+        screen_lag_s = causal_screening_lag_s(self.lag_s)
         out, recent = [], []
         for k in progress_steps(K, "frames", progress):
             sigma = noise.at(k)
@@ -408,7 +409,7 @@ class FixedLagEstimator(GraphEstimator):
             chords = run.chord_ending_at(k, sigma)
             tested = [run.chords[k]] if chords else []
             screening.record(k, omega, t_cam, sigma,
-                             tested + [run.screening_chord_ending_at(k, sigma)])
+                             tested + [run.screening_chord_ending_at(k, sigma, screen_lag_s)])
             run.add_angles(k, sigma, omega, t_cam, rate_cov, extra=chords,
                            tracks=screening.tested)
             est = run.report(k, omega, rate_cov, t_cam, sigma)

@@ -29,6 +29,19 @@ _Z_FALSE_ALARM = 3.719
 #: Baseline of the screening's own chords, s: short enough that most tracks span one, long
 #: enough that a drift of a few px/s moves a ray by several times its noise.
 SCREENING_CHORD_LAG_S = 0.25
+#: ... in a causal run, s: it uses a track only once a chord has tested it and cannot undo
+#: what a drifting track that passed bent, so it waits for a baseline twice as long (a drift
+#: moves the ray twice as far). With 0.25 s, 40% drifting tracks on the paper flight left
+#: alpha 5 deg off at 1 sigma for 2 s where the city comes back (75% within 3 sigma, seed 2;
+#: 96% with 0.5 s): docs/tuning.md, "Fixed-lag under drifting tracks".
+CAUSAL_SCREENING_CHORD_LAG_S = 0.5
+
+
+def causal_screening_lag_s(window_s):
+    """Baseline of a causal run's screening chords, s, for a window of ``window_s`` s:
+    :data:`CAUSAL_SCREENING_CHORD_LAG_S`, shortened to half the window (the chord's frames
+    must still be in it), never below :data:`SCREENING_CHORD_LAG_S`."""
+    return min(CAUSAL_SCREENING_CHORD_LAG_S, max(SCREENING_CHORD_LAG_S, 0.5 * float(window_s)))
 #: A frame is ``contaminated`` where its left-out tracks would have moved its solution (rates
 #: and direction, 5 unknowns) by more than the 0.999 quantile of chi-square(5) on the features
 #: it kept: the frame's own evidence was corrupted enough to matter, and what was kept may be
@@ -267,9 +280,10 @@ class CausalScreening:
     Per frame: :meth:`screen` leaves the tracks found so far out of the frame before it is
     added; :meth:`record` adds the frame's residuals at its estimate (and the chords ending at
     it) to the ledgers and tests the frame's tracks. A track found stays out. Both stages take
-    only tracks that have passed a chord's test (:meth:`admitted`, :meth:`tested`): a drifting
-    track is found a median 4 frames after it appears (20% drifting tracks on the paper
-    flight, 90% within 13), and until then it would bend the rates, and its fake parallax
+    only tracks that have passed a chord's test (:meth:`admitted`, :meth:`tested`; the run's
+    screening chords span :func:`causal_screening_lag_s`): a drifting track is found a few
+    frames after it appears (with 0.25 s chords and 20% drifting tracks on the paper flight,
+    a median 4, 90% within 13), and until then it would bend the rates, and its fake parallax
     alpha and beta.
     """
 
