@@ -33,7 +33,7 @@ SCREENING_CHORD_LAG_S = 0.25
 #: what a drifting track that passed bent, so it waits for a baseline twice as long (a drift
 #: moves the ray twice as far). With 0.25 s, 40% drifting tracks on the paper flight left
 #: alpha 5 deg off at 1 sigma for 2 s where the city comes back (75% within 3 sigma, seed 2;
-#: 96% with 0.5 s): docs/tuning.md, "Fixed-lag under drifting tracks".
+#: 96% with 0.5 s): docs/tuning.md, "The causal screening's chords".
 CAUSAL_SCREENING_CHORD_LAG_S = 0.5
 
 
