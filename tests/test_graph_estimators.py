@@ -351,7 +351,8 @@ def test_the_fixed_lag_rate_walk_is_huber():
 def test_seven_frame_flows_carry_their_noise_into_the_graph():
     """Flows of a 7-frame window say their noise per unit position noise: the prepared log maps
     a given pixel noise to flow noise, and the flow noise back to the chords' ray noise, with
-    that gain instead of the 3-point difference's ``1 / (sqrt(2) dt)``; the smoother on them
+    that gain instead of the 3-point difference's ``1 / (sqrt(2) dt)`` (stage two keeps the
+    3-point difference's flow noise, ``PreparedLog.wind_flow_noise``); the smoother on them
     recovers a noisy synthetic flight's rates to 0.35 deg/s and its angles to 0.5 deg RMS
     (0.5 px uniform noise, 60 frames; the 3-point flows give 0.22 / 0.26 deg), with at least
     90% of every quantity's errors within 3 sigma."""
@@ -372,6 +373,9 @@ def test_seven_frame_flows_carry_their_noise_into_the_graph():
     for prepared in (three, seven):    # both say the same position noise, rad
         assert prepared.position_noise(prepared.sigma_flow) == pytest.approx(
             0.3 / prepared.focal_px, rel=1e-3)
+    # stage two weighs both at the 3-point difference's flow noise
+    assert three.wind_flow_noise(three.sigma_flow) == three.sigma_flow
+    assert seven.wind_flow_noise(seven.sigma_flow) == pytest.approx(three.sigma_flow, rel=1e-3)
     ev = evaluate(estimates_to_columns(SmootherEstimator().estimate(log_flows(log, 7), cam)),
                   log.truth)
     for q in ("p", "q", "r"):

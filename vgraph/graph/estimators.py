@@ -115,8 +115,8 @@ class TwoStageRun:
         """Stage two: frame ``k``'s factors, given stage one's values, into the angle backend;
         ``extra``: more factors over this and earlier frames' angle keys (chords); ``tracks``:
         which features stage two may use (:meth:`vgraph.graph.wind_angles.WindAngleStage.frame`)."""
-        graph, values, keys = self.angles.frame(k, sigma_flow, omega_body, t_cam, rate_cov,
-                                                tracks)
+        graph, values, keys = self.angles.frame(k, self.log.wind_flow_noise(sigma_flow),
+                                                omega_body, t_cam, rate_cov, tracks)
         for factor in extra:
             graph.add(factor)
         self.angle_backend.add(graph, values, keys, self.log.frames[k].t_s)

@@ -103,6 +103,16 @@ class PreparedLog:
     rate_walk_huber: float = np.inf
     flow_gain: float = None
 
+    def wind_flow_noise(self, sigma_flow):
+        """The flow noise stage two weighs its flow-line factors with, 1/s, for flow noise
+        ``sigma_flow``: the 3-point difference's for the same track noise. Flows over more
+        frames are less noisy, but each position then enters six frames' flows beside the
+        chords that span it, and at their own smaller sigma they outweighed the chords: alpha
+        and beta 15-50% worse (docs/tuning.md, "A 7-frame derivative")."""
+        if self.flow_gain is None:
+            return sigma_flow
+        return self.position_noise(sigma_flow) / (np.sqrt(2.0) * self.dt_s[0])
+
     def position_noise(self, sigma_flow):
         """Track position noise (rad: pixel noise / focal length) of flow noise ``sigma_flow``
         (1/s): what a chord's rays carry."""
