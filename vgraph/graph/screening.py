@@ -35,6 +35,12 @@ SCREENING_CHORD_LAG_S = 0.25
 #: alpha 5 deg off at 1 sigma for 2 s where the city comes back (75% within 3 sigma, seed 2;
 #: 96% with 0.5 s): docs/tuning.md, "The causal screening's chords".
 CAUSAL_SCREENING_CHORD_LAG_S = 0.5
+#: A frame is ``contaminated`` where its left-out tracks would have moved its solution (rates
+#: and direction, 5 unknowns) by more than the 0.999 quantile of chi-square(5) on the features
+#: it kept: the frame's own evidence was corrupted enough to matter, and what was kept may be
+#: too. (A share of the frame's features, the rule before, flagged nearly every frame of logs
+#: tracked from images: docs/tuning.md, "When a frame is contaminated".)
+CONTAMINATED_CHI2 = DISAGREEMENT_CHI2
 
 
 def causal_screening_lag_s(window_s):
@@ -42,12 +48,6 @@ def causal_screening_lag_s(window_s):
     :data:`CAUSAL_SCREENING_CHORD_LAG_S`, shortened to half the window (the chord's frames
     must still be in it), never below :data:`SCREENING_CHORD_LAG_S`."""
     return min(CAUSAL_SCREENING_CHORD_LAG_S, max(SCREENING_CHORD_LAG_S, 0.5 * float(window_s)))
-#: A frame is ``contaminated`` where its left-out tracks would have moved its solution (rates
-#: and direction, 5 unknowns) by more than the 0.999 quantile of chi-square(5) on the features
-#: it kept: the frame's own evidence was corrupted enough to matter, and what was kept may be
-#: too. (A share of the frame's features, the rule before, flagged nearly every frame of logs
-#: tracked from images: docs/tuning.md, "When a frame is contaminated".)
-CONTAMINATED_CHI2 = DISAGREEMENT_CHI2
 
 
 def chi2_quantile(dof, z=_Z_FALSE_ALARM):
