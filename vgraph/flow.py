@@ -359,8 +359,7 @@ def _least_squares_flows(fi_s, t_frame, central, has_prev, has_next, mu_s, nu_s,
     three = np.full(n_frames, np.nan)
     if n_frames > 1:
         a, b = np.diff(t_frame)[:-1], np.diff(t_frame)[1:]       # to the previous, next frame
-        three[1:-1] = np.sqrt((b / (a * (a + b))) ** 2 + ((b - a) / (a * b)) ** 2
-                              + (a / (b * (a + b))) ** 2)
+        three[1:-1] = np.linalg.norm(central_weights(np.column_stack([-a, 0.0 * a, b])), axis=1)
         three[0] = np.sqrt(2.0) / (t_frame[1] - t_frame[0])      # one-sided
         three[-1] = np.sqrt(2.0) / (t_frame[-1] - t_frame[-2])
     return wide, np.where(n_wide >= MIN_CENTRAL_FEATURES, gain, three)
