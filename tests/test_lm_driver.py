@@ -102,6 +102,39 @@ def test_dense_marginals_match_gtsam_and_refuse_a_singular_graph():
                                theirs.marginalCovariance(X(0)), rtol=1e-9)
 
 
+def test_stiff_graph_gets_its_marginals_where_gtsam_calls_it_indeterminate():
+    """A nearly rigid chain (links of sigma 1e-6 beside priors of sigma 1: a diagonal over 12
+    orders of magnitude, as the attitude pass's kinematics factors beside unit directions) is
+    well posed, but GTSAM's elimination refuses it; the backend's marginals must still be the
+    chain's: every key is the mean of n priors, covariance I / n."""
+    from vgraph.graph.backends import (DENSE_MARGINALS_MAX_DIM, BatchBackend, stiff_marginals)
+
+    n = DENSE_MARGINALS_MAX_DIM // 3 + 10  # above the plain dense path: gtsam.Marginals first
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    rng = np.random.default_rng(0)
+    for k in range(n):
+        values.insert(X(k), rng.normal(size=3))
+        graph.add(gtsam.PriorFactorVector(X(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+        if k:
+            graph.add(gtsam.BetweenFactorVector(X(k - 1), X(k), np.zeros(3),
+                                                gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+    linear = graph.linearize(values)
+    with pytest.raises(RuntimeError, match="Indeterminate"):
+        gtsam.Marginals(linear, values)
+    backend = BatchBackend(GraphParameters())
+    backend.add(graph, values, [], 0.0)
+    # the chain's rigid mode keeps a condition number ~1e11 after scaling: ~1e-4 relative
+    for k in (0, n // 2, n - 1):
+        np.testing.assert_allclose(backend.marginal(X(k), 3), np.eye(3) / n, rtol=1e-3, atol=1e-12)
+    # a singular graph is still refused (NaN covariances), not given a made-up inverse
+    free = gtsam.Values(values)
+    free.insert(X(n), np.array([0.0, 0.0, 2.0]))
+    loose = gtsam.NonlinearFactorGraph(graph)
+    loose.add(gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(1, 0.01), [X(n)],
+                                 partial(_range_error, np.zeros(3))))
+    assert stiff_marginals(loose.linearize(free), free) is False
+
+
 def test_frame_solved_alone_in_numpy_matches_the_gtsam_graph():
     """initial.refined_guess (dense_levenberg_marquardt_many in numpy) == levenberg_marquardt on
     its GTSAM graph (the frame's factor and the rate prior), outliers and all."""

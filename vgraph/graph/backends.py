@@ -390,7 +390,7 @@ class BatchBackend:
                                    if estimate.dim() <= DENSE_MARGINALS_MAX_DIM
                                    else gtsam.Marginals(linear, estimate))
             except RuntimeError:
-                self._marginals = False  # singular: every covariance NaN
+                self._marginals = stiff_marginals(linear, estimate)
         return covariance(self._marginals.marginalCovariance if self._marginals else None,
                           key, n)
 
@@ -402,12 +402,42 @@ class BatchBackend:
 DENSE_MARGINALS_MAX_DIM = 2000
 
 
+#: Up to this many dimensions a graph that ``gtsam.Marginals`` calls indeterminate gets its
+#: marginals from the Jacobi-scaled dense inverse instead (:func:`stiff_marginals`): three
+#: dense matrices of 8 n^2 bytes at once, 0.9 GB at 6,000 (an unchunked 750-frame log with
+#: attitude keys; a chunk of a longer log has 2,400).
+STIFF_MARGINALS_MAX_DIM = 6000
+
+
+def stiff_marginals(linear, values):
+    """:class:`DenseMarginals` of the Jacobi-scaled information, for a graph ``gtsam.Marginals``
+    refused; False (every covariance NaN) where that fails too or the graph is larger than
+    :data:`STIFF_MARGINALS_MAX_DIM`.
+
+    GTSAM's elimination calls a stiff but well-posed system indeterminate: the attitude pass
+    ties rotations by kinematics factors of a few microradians (information ~1e14) beside unit
+    directions of information ~1e3 (seen with ``rate_psd`` 1.5e-3 on the paper flight: every
+    frame's sigmas NaN). Scaled to a unit diagonal, the same matrix factors in double precision.
+    """
+    if values.dim() > STIFF_MARGINALS_MAX_DIM:
+        return False
+    try:
+        marginals = DenseMarginals(linear, values, scaled=True)
+    except RuntimeError:
+        return False
+    return marginals if marginals._L_inv is not None else False
+
+
 class DenseMarginals:
     """Every key's marginal covariance from one dense inverse of a linear graph's information
     matrix, ``marginalCovariance(key)`` as ``gtsam.Marginals`` gives it (raising
-    ``RuntimeError`` where the information is not positive definite)."""
+    ``RuntimeError`` where the information is not positive definite).
 
-    def __init__(self, linear, values):
+    ``scaled``: factor ``D^-1 info D^-1`` (``D`` the square root of the diagonal) instead of
+    ``info``, for matrices whose diagonal spans many orders of magnitude
+    (:func:`stiff_marginals`)."""
+
+    def __init__(self, linear, values, scaled=False):
         ordering, self._slices, at = gtsam.Ordering(), {}, 0
         for key, dim in _dims(values):
             ordering.push_back(key)
@@ -418,8 +448,18 @@ class DenseMarginals:
             self._gtsam = gtsam.Marginals(linear, values)
             return
         self._gtsam = None
+        self._scale = None
+        info = 0.5 * (info + info.T)
+        if scaled:
+            d = np.sqrt(np.diag(info))
+            if not np.all(d > 0):
+                raise RuntimeError("information matrix not positive definite")
+            info /= d[:, None]
+            info /= d[None, :]
+            self._scale = d
         try:
-            L = np.linalg.cholesky(0.5 * (info + info.T))
+            L = np.linalg.cholesky(info)
+            del info
             # info^-1 = L^-T L^-1: a key's block from its columns of L^-1 (lower triangular)
             self._L_inv = np.linalg.inv(L)
         except np.linalg.LinAlgError:
@@ -432,6 +472,8 @@ class DenseMarginals:
             raise RuntimeError("information matrix not positive definite")
         s = self._slices[key]
         cols = self._L_inv[s.start:, s]
+        if self._scale is not None:  # info = D A D: info^-1 = D^-1 A^-1 D^-1
+            cols = cols / self._scale[s]
         return cols.T @ cols
 
 
