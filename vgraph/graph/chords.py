@@ -422,12 +422,26 @@ def chords_residuals(chords, flows):
     """:func:`chord_residuals` of many chords (each against ``flows[chord.i]`` and
     ``flows[chord.j]``; ``flows`` indexed by frame), their arithmetic in one vectorised pass:
     a list of ``(track_id, z)``, one per chord, equal to :func:`chord_residuals`'s."""
+    ids, r, q, w = chords_leave_one_out(chords, flows)
+    loo = np.maximum(1.0 - w * q, MIN_LEAVE_ONE_OUT)
+    z = r / np.sqrt(loo * (loo + q))
+    return list(zip(ids, np.split(z, np.cumsum([len(i) for i in ids])[:-1])))
+
+
+def chords_leave_one_out(chords, flows):
+    """What :func:`chords_residuals` combines, per track of each chord (the chords' tracks
+    concatenated, in order): ``(track_ids, r, q, w)``, ``track_ids`` a list of each chord's
+    tracks seen in both flows (N_c,), ``r`` (N,) their coplanarity residuals over their sigma
+    at the chord, ``q`` (N,) the chord's variance there in the same whitened units (0 for a
+    chord not from a solve), ``w`` (N,) each track's robust weight in the chord's solve (0 if
+    it did not use the track)."""
     chords = list(chords)
     pieces = [np.intersect1d(flows[c.i].track_id, flows[c.j].track_id, return_indices=True)
               for c in chords]
-    counts = np.array([len(ids) for ids, _, _ in pieces], dtype=int)
+    ids = [p[0] for p in pieces]
+    counts = np.array([len(i) for i in ids], dtype=int)
     if counts.sum() == 0:
-        return [(ids, np.zeros(0)) for ids, _, _ in pieces]
+        return ids, np.zeros(0), np.zeros(0), np.zeros(0)
     m_i = np.concatenate([_unit_rays(flows[c.i], a) for c, (_, a, _) in zip(chords, pieces)])
     m_j = np.concatenate([_unit_rays(flows[c.j], b) for c, (_, _, b) in zip(chords, pieces)])
     of = np.repeat(np.arange(len(chords)), counts)
@@ -446,24 +460,30 @@ def chords_residuals(chords, flows):
     d_j = n_hat - np.einsum("ti,ti->t", n_hat, b_j)[:, None] * b_j
     sig = np.maximum(sb * np.sqrt(np.einsum("ti,ti->t", d_i, d_i)
                                   + np.einsum("ti,ti->t", d_j, d_j)), 1e-3 * sb)
+    # each track's whitened row of the solve's Jacobian (rotation correction, chord:
+    # pair_chords' J_Rj and de_dc) and the chord's variance there
+    J_R = tf.cross_rows(m_j, np.einsum("tij,ti->tj", Q, n_hat))
+    B = np.array([c.basis for c in chords])[of]
+    J = np.concatenate([J_R, np.einsum("ti,tib->tb", tf.cross_rows(m_i, g), B)],
+                       axis=1) / sig[:, None]
+    w = np.concatenate([_solve_weights(c, i) for c, i in zip(chords, ids)])
+    # the chord's covariance from these rows and the solve's weights (not the solve's own,
+    # whose last step moved the point): a track's leverage w q is then at most 1
+    H = np.zeros((len(chords), 5, 5))
+    np.add.at(H, of, (w[:, None] * J)[:, :, None] * J[:, None, :])
+    C = np.zeros_like(H)
+    for p, c in enumerate(chords):
+        if c.solve_ids is not None and len(c.solve_ids):
+            C[p] = np.linalg.pinv(H[p], hermitian=True)
+    q = np.einsum("ta,tab,tb->t", J, C[of], J)
+    # the residuals at that linearisation's optimum (a step from the solve's point, which
+    # stopped short of it or at other sigmas), where a track's leave-one-out residual is its
+    # residual over 1 - h: a track the chord rests on then has r near 0, not r / (1 - h) large
     r = e / sig
-    # the leave-one-out (see chord_residuals): each track's whitened row of the solve's
-    # Jacobian (rotation correction, chord: pair_chords' J_Rj and de_dc), the chord's variance
-    # there and the track's weight in the solve
-    solved = np.array([c.solve_cov is not None for c in chords])[of]
-    if solved.any():
-        J_R = tf.cross_rows(m_j, np.einsum("tij,ti->tj", Q, n_hat))
-        B = np.array([c.basis for c in chords])[of]
-        J = np.concatenate([J_R, np.einsum("ti,tib->tb", tf.cross_rows(m_i, g), B)],
-                           axis=1) / sig[:, None]
-        C = np.array([np.zeros((5, 5)) if c.solve_cov is None else c.solve_cov
-                      for c in chords])[of]
-        q = np.einsum("ta,tab,tb->t", J, C, J)
-        w = np.concatenate([_solve_weights(c, ids) for c, (ids, _, _) in zip(chords, pieces)])
-        loo = np.maximum(1.0 - w * q, MIN_LEAVE_ONE_OUT)
-        r = np.where(solved, r / np.sqrt(loo * (loo + q)), r)
-    z = np.split(r, np.cumsum(counts)[:-1])
-    return [(ids, zc) for (ids, _, _), zc in zip(pieces, z)]
+    g = np.zeros((len(chords), 5))
+    np.add.at(g, of, (w * r)[:, None] * J)
+    r = r - np.einsum("ta,tab,tb->t", J, C[of], g[of])
+    return ids, r, q, w
 
 
 def _solve_weights(chord, ids):
