@@ -163,13 +163,6 @@ def pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
     list of (c, cov, delta, cov_delta)
         Per pair, as :func:`pair_chord`.
     """
-    return [solved[:4] for solved in _pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k)]
-
-
-def _pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
-    """:func:`pair_chords`, each pair's tuple followed by the solve's whole covariance (5, 5;
-    rotation correction then chord, rad^2, not inflated) and its tracks' robust weights
-    (N_p,): what a track's leave-one-out residual needs (:func:`chords_residuals`)."""
     P = len(m_i)
     if P == 0:
         return []
@@ -187,7 +180,6 @@ def _pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
     c /= np.linalg.norm(c, axis=1)[:, None]
     delta = np.zeros((P, 3))
     H = np.zeros((P, 5, 5))
-    weights = np.zeros((P, n_max))
     sig = np.ones((P, n_max))
     active = np.ones(P, dtype=bool)
     floor = 1e-3 * sigma_bearing
@@ -225,7 +217,6 @@ def _pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
             dx = np.array([_solve_or_nan(a, b) for a, b in zip(damped, grad)])
         dx[~active] = 0.0
         H[active] = H_new[active]
-        weights[active] = w[active]
         delta = delta + dx[:, :3]
         c = c + np.einsum("pij,pj->pi", B, dx[:, 3:])
         c /= np.linalg.norm(c, axis=1)[:, None]
@@ -239,7 +230,7 @@ def _pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
         except np.linalg.LinAlgError:
             C = np.full((5, 5), np.nan)
         # the last step moved c: express the covariance in the basis at c (first order: the same)
-        out.append((c[p], C[3:, 3:], delta[p], C[:3, :3], C, weights[p, :len(m_i[p])]))
+        out.append((c[p], C[3:, 3:], delta[p], C[:3, :3]))
     return out
 
 
@@ -254,11 +245,7 @@ class Chord:
     covariance (right perturbation, camera j axes, rad^2; inflated as ``cov``);
     ``sigma_bearing``: ray noise, rad. ``Q`` and ``sigma_bearing`` let a track's rays be tested
     against the chord (:func:`chord_residuals`); ``Q`` and ``cov_Q`` constrain stage one's rates
-    (:func:`vgraph.graph.attitude.relative_rotation_factor`). ``solve_ids`` (N,) the tracks the
-    solve used, ``solve_weights`` (N,) their robust weights and ``solve_cov`` (5, 5) the solve's
-    covariance (rotation correction, chord; rad^2, not inflated): a track is tested at the
-    chord without it (leave-one-out); None for a chord not from a solve (each track then
-    tested at the chord as it is).
+    (:func:`vgraph.graph.attitude.relative_rotation_factor`).
     """
 
     i: int
@@ -270,9 +257,6 @@ class Chord:
     Q: np.ndarray
     sigma_bearing: float
     cov_Q: np.ndarray
-    solve_ids: np.ndarray | None = None
-    solve_weights: np.ndarray | None = None
-    solve_cov: np.ndarray | None = None
 
 
 def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
@@ -337,15 +321,15 @@ def measure_chords(frames, R_body_paper, omegas, pairs, sigma_bearing, kernel, k
     setups = [_chord_setup(frames, R, chain, i, j, d, t)
               for chain, (i, j), d, t in zip(chains, pairs, directions_mid, times)]
     solvable = [x for x in setups if x is not None]
-    solved = iter(_pair_chords([x[0] for x in solvable], [x[1] for x in solvable],
-                               [x[2][-1] for x in solvable], [x[3] for x in solvable],
-                               sigma_bearing, kernel, k))
+    solved = iter(pair_chords([x[0] for x in solvable], [x[1] for x in solvable],
+                              [x[2][-1] for x in solvable], [x[3] for x in solvable],
+                              sigma_bearing, kernel, k))
     out = []
     for (i, j), setup in zip(pairs, setups):
         if setup is None:
             out.append(None)
             continue
-        c, cov, delta, cov_delta, cov_solve, weights = next(solved)
+        c, cov, delta, cov_delta = next(solved)
         if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(cov_delta))):
             out.append(None)
             continue
@@ -357,24 +341,24 @@ def measure_chords(frames, R_body_paper, omegas, pairs, sigma_bearing, kernel, k
         w = np.concatenate([[0.5 * dts[0]], 0.5 * (dts[:-1] + dts[1:]), [0.5 * dts[-1]]])
         out.append(Chord(i, j, c, tangent_basis(c), REUSE_INFLATION * cov,
                          w[:, None, None] * (Q @ R.T), Q[-1], float(sigma_bearing),
-                         REUSE_INFLATION * cov_delta, setup[5], weights, cov_solve))
+                         REUSE_INFLATION * cov_delta))
     return out
 
 
 def _chord_setup(frames, R, chain, i, j, direction_mid, t):
-    """(m_i, m_j, Q (j - i + 1, 3, 3), c0, t, track_id) of a pair's solve, or None (too few
-    tracks or a frame without features): the common tracks' rays, camera i from each camera m
-    from the rates' attitude ``chain`` (:func:`attitude_chain`), the starting chord, the
-    frames' times ``t`` and the tracks' ids."""
+    """(m_i, m_j, Q (j - i + 1, 3, 3), c0, t) of a pair's solve, or None (too few tracks or a
+    frame without features): the common tracks' rays, camera i from each camera m from the
+    rates' attitude ``chain`` (:func:`attitude_chain`), the starting chord and the frames'
+    times ``t``."""
     fi, fj = frames[i], frames[j]
     if not (fi.ok and fj.ok):
         return None
-    ids, a, b = np.intersect1d(fi.flow.track_id, fj.flow.track_id, return_indices=True)
+    _, a, b = np.intersect1d(fi.flow.track_id, fj.flow.track_id, return_indices=True)
     if len(a) < MIN_CHORD_TRACKS:
         return None
     if len(a) > MAX_CHORD_TRACKS:
         keep = np.linspace(0, len(a) - 1, MAX_CHORD_TRACKS).round().astype(int)
-        ids, a, b = ids[keep], a[keep], b[keep]
+        a, b = a[keep], b[keep]
     m_i, m_j = _unit_rays(fi.flow, a), _unit_rays(fj.flow, b)
     # camera i from camera m, for every m in i..j (attitudes relative to frame i)
     Q = np.einsum("ab,mbc,cd->mad", R.T, chain, R)
@@ -383,12 +367,11 @@ def _chord_setup(frames, R, chain, i, j, direction_mid, t):
     n = tf.cross_rows(m_i, m_j @ Q[-1].T)
     c0 = np.linalg.eigh(n.T @ n)[1][:, 0]
     c0 = c0 if c0 @ mid >= 0 else -c0
-    return m_i, m_j, Q, c0, t, ids
+    return m_i, m_j, Q, c0, t
 
 
 def chord_residuals(chord, flow_i, flow_j):
-    """Normalised leave-one-out coplanarity residuals of the tracks seen in both flows, against
-    a chord.
+    """Normalised coplanarity residuals of the tracks seen in both flows, against a chord.
 
     Parameters
     ----------
@@ -401,47 +384,30 @@ def chord_residuals(chord, flow_i, flow_j):
     track_id : array, shape (N,), int
         Tracks seen in both.
     z : array, shape (N,)
-        Each track's coplanarity residual at the chord solved without it, over that
-        residual's sigma (the ray noise through :func:`vgraph.factors.track_factors.
-        coplanarity_sigma`, and the chord's own uncertainty without the track); about unit
-        normal for a static point. A track that alone carries the chord is tested against
-        what the other tracks say, not against the chord it made (the leave-one-out of a
-        least-squares fit, to first order: ``r / sqrt((1 - h) (1 - h + q))``, ``q`` the
-        chord's variance at the track in its whitened units and ``h = w q`` its leverage,
-        ``w`` its robust weight in the solve, 0 if the solve did not use it).
+        Each track's coplanarity residual over its sigma (:func:`vgraph.factors.track_factors.
+        coplanarity_sigma`); about unit normal for a static point.
     """
-    return chords_residuals([chord], {chord.i: flow_i, chord.j: flow_j})[0]
-
-
-#: Least ``1 - h`` of a track's leverage in :func:`chords_residuals` (the solve's last
-#: iteration's weights and covariance, a step from its answer, can put ``h`` at or past 1).
-MIN_LEAVE_ONE_OUT = 1e-3
+    ids, a, b = np.intersect1d(flow_i.track_id, flow_j.track_id, return_indices=True)
+    if len(ids) == 0:
+        return ids, np.zeros(0)
+    I3, zero = np.eye(3), np.zeros(3)
+    m_i, m_j = _unit_rays(flow_i, a), _unit_rays(flow_j, b)
+    e, _ = tf.coplanarity_residual(I3, zero, chord.Q, chord.c, m_i, m_j)
+    sig = np.maximum(tf.coplanarity_sigma(I3, zero, chord.Q, chord.c, m_i, m_j,
+                                          chord.sigma_bearing), 1e-3 * chord.sigma_bearing)
+    return ids, e / sig
 
 
 def chords_residuals(chords, flows):
     """:func:`chord_residuals` of many chords (each against ``flows[chord.i]`` and
-    ``flows[chord.j]``; ``flows`` indexed by frame), their arithmetic in one vectorised pass:
-    a list of ``(track_id, z)``, one per chord, equal to :func:`chord_residuals`'s."""
-    ids, r, q, w = chords_leave_one_out(chords, flows)
-    loo = np.maximum(1.0 - w * q, MIN_LEAVE_ONE_OUT)
-    z = r / np.sqrt(loo * (loo + q))
-    return list(zip(ids, np.split(z, np.cumsum([len(i) for i in ids])[:-1])))
-
-
-def chords_leave_one_out(chords, flows):
-    """What :func:`chords_residuals` combines, per track of each chord (the chords' tracks
-    concatenated, in order): ``(track_ids, r, q, w)``, ``track_ids`` a list of each chord's
-    tracks seen in both flows (N_c,), ``r`` (N,) their coplanarity residuals over their sigma
-    at the chord, ``q`` (N,) the chord's variance there in the same whitened units (0 for a
-    chord not from a solve), ``w`` (N,) each track's robust weight in the chord's solve (0 if
-    it did not use the track)."""
+    ``flows[chord.j]``), their arithmetic in one vectorised pass: a list of ``(track_id, z)``,
+    one per chord, equal to :func:`chord_residuals`'s."""
     chords = list(chords)
     pieces = [np.intersect1d(flows[c.i].track_id, flows[c.j].track_id, return_indices=True)
               for c in chords]
-    ids = [p[0] for p in pieces]
-    counts = np.array([len(i) for i in ids], dtype=int)
+    counts = np.array([len(ids) for ids, _, _ in pieces], dtype=int)
     if counts.sum() == 0:
-        return ids, np.zeros(0), np.zeros(0), np.zeros(0)
+        return [(ids, np.zeros(0)) for ids, _, _ in pieces]
     m_i = np.concatenate([_unit_rays(flows[c.i], a) for c, (_, a, _) in zip(chords, pieces)])
     m_j = np.concatenate([_unit_rays(flows[c.j], b) for c, (_, _, b) in zip(chords, pieces)])
     of = np.repeat(np.arange(len(chords)), counts)
@@ -454,48 +420,13 @@ def chords_leave_one_out(chords, flows):
     n_len = np.maximum(np.sqrt(np.einsum("ti,ti->t", n, n)), 1e-300)
     n_hat = n / n_len[:, None]
     e = np.einsum("ti,ti->t", b_j, n_hat)
-    g = (b_j - e[:, None] * n_hat) / n_len[:, None]  # d e / d n
-    d_i = tf.cross_rows(g, cvec)
+    d_i = tf.cross_rows((b_j - e[:, None] * n_hat) / n_len[:, None], cvec)
     d_i -= np.einsum("ti,ti->t", d_i, m_i)[:, None] * m_i
     d_j = n_hat - np.einsum("ti,ti->t", n_hat, b_j)[:, None] * b_j
     sig = np.maximum(sb * np.sqrt(np.einsum("ti,ti->t", d_i, d_i)
                                   + np.einsum("ti,ti->t", d_j, d_j)), 1e-3 * sb)
-    # each track's whitened row of the solve's Jacobian (rotation correction, chord:
-    # pair_chords' J_Rj and de_dc) and the chord's variance there
-    J_R = tf.cross_rows(m_j, np.einsum("tij,ti->tj", Q, n_hat))
-    B = np.array([c.basis for c in chords])[of]
-    J = np.concatenate([J_R, np.einsum("ti,tib->tb", tf.cross_rows(m_i, g), B)],
-                       axis=1) / sig[:, None]
-    w = np.concatenate([_solve_weights(c, i) for c, i in zip(chords, ids)])
-    # the chord's covariance from these rows and the solve's weights (not the solve's own,
-    # whose last step moved the point): a track's leverage w q is then at most 1
-    H = np.zeros((len(chords), 5, 5))
-    np.add.at(H, of, (w[:, None] * J)[:, :, None] * J[:, None, :])
-    C = np.zeros_like(H)
-    for p, c in enumerate(chords):
-        if c.solve_ids is not None and len(c.solve_ids):
-            C[p] = np.linalg.pinv(H[p], hermitian=True)
-    q = np.einsum("ta,tab,tb->t", J, C[of], J)
-    # the residuals at that linearisation's optimum (a step from the solve's point, which
-    # stopped short of it or at other sigmas), where a track's leave-one-out residual is its
-    # residual over 1 - h: a track the chord rests on then has r near 0, not r / (1 - h) large
-    r = e / sig
-    g = np.zeros((len(chords), 5))
-    np.add.at(g, of, (w * r)[:, None] * J)
-    r = r - np.einsum("ta,tab,tb->t", J, C[of], g[of])
-    return ids, r, q, w
-
-
-def _solve_weights(chord, ids):
-    """Robust weight in ``chord``'s solve of each track of ``ids`` (N,), 0 for those it did
-    not use (or every one, for a chord not from a solve), shape (N,)."""
-    w = np.zeros(len(ids))
-    if chord.solve_ids is None or not len(chord.solve_ids):
-        return w
-    at = np.minimum(np.searchsorted(chord.solve_ids, ids), len(chord.solve_ids) - 1)
-    used = chord.solve_ids[at] == ids
-    w[used] = chord.solve_weights[at[used]]
-    return w
+    z = np.split(e / sig, np.cumsum(counts)[:-1])
+    return [(ids, zc) for (ids, _, _), zc in zip(pieces, z)]
 
 
 def _chord_error(chord, this, values, H):
