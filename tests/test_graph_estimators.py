@@ -5,6 +5,7 @@ import pytest
 from vgraph.datasets.camera import CameraModel
 from vgraph.datasets.synthetic import camera_mount
 from vgraph.factors import frames
+from vgraph.factors import gtsam_factors as gf
 from vgraph.frame import solve_j3_rates
 from vgraph.graph import (DEFAULT_VALLEY_SEARCH_DEG, MIN_PIXEL_NOISE_PX, FixedLagEstimator,
                           GraphParameters, IncrementalEstimator, SmootherEstimator,
@@ -267,7 +268,19 @@ def test_wind_angle_sigmas_include_the_rate_uncertainty():
     w = est[k].omega
     t = cam.R_body_paper.T @ frames.velocity_direction_from_wind_angles(est[k].alpha, est[k].beta)
     two.frame(k, setup.sigma_flow, w, t, np.diag(np.square(est[k].sigma_omega)))
-    assert np.all(np.diag(two.rate_term(k, [est[k].alpha, est[k].beta])) > 0)
+    angles = [est[k].alpha, est[k].beta]
+    full = two.rate_term(k, angles)
+    assert np.all(np.diag(full) > 0)
+    # the graph's angles move by the flow-line fit's share of their information: all of it
+    # where the frame alone places them, a quarter of the covariance (1/16 of the term) where
+    # other evidence holds three times as much
+    features, sigma, _ = two.fits[k]
+    p = setup.params
+    info = gf.wind_angle_fit_information(*features, cam.R_body_paper, angles, sigma,
+                                         p.robust_kernel, p.robust_threshold)
+    np.testing.assert_allclose(two.rate_term(k, angles, np.linalg.inv(info)), full, rtol=1e-9)
+    np.testing.assert_allclose(two.rate_term(k, angles, np.linalg.inv(info) / 4.0), full / 16.0,
+                               rtol=1e-9)
 
 
 def test_fixed_lag_noise_estimate_is_causal():

@@ -302,6 +302,30 @@ def _fit_angles(features, R, sigma, angles0):
     return gtsam.LevenbergMarquardtOptimizer(graph, v, p).optimize().atVector(A(0))
 
 
+def test_wind_angle_fit_information_is_the_frame_factors_hessian():
+    """J_a^T W J_a of the flow-line fit equals the Hessian GTSAM builds from the frame's
+    factor (Huber kernel, a few features made outliers so the weights are not all 1)."""
+    rng = np.random.default_rng(2)
+    R = _tilted(10.0)
+    meas, omega, t = _features(rng, R, n=40, noise=0.002)
+    features = list(_translational(meas, omega, R))
+    features[2] = features[2].copy()
+    features[2][:4] += 0.05  # outliers: Huber weights below 1
+    sigma = 0.002
+    angles = np.array(frames.wind_angles_from_velocity(R @ t), dtype=float) + 0.01
+    info = gf.wind_angle_fit_information(*features, R, angles, sigma, "huber", 1.345)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gf.wind_angle_frame_factor(A(0), *features, R, sigma, "huber", 1.345))
+    v = gtsam.Values()
+    v.insert(A(0), angles)
+    ordering = gtsam.Ordering()
+    ordering.push_back(A(0))
+    hessian, _ = graph.linearize(v).hessian(ordering)
+    np.testing.assert_allclose(info, hessian, rtol=1e-9)
+    plain = gf.wind_angle_fit_information(*features, R, angles, sigma)
+    assert not np.allclose(plain, info, rtol=1e-3)  # the outliers' weights do count
+
+
 def test_wind_angle_rate_sensitivity_matches_refit():
     """d(alpha, beta)/d(omega): refitting the frame's angles after a small rate error moves them
     by G d (central differences of the refit, 2% of the largest entry)."""

@@ -5,7 +5,8 @@ removed; the features of largest translational flow (the paper's parallax step, 
 and at least ``min_parallax_snr`` times its sigma, give flow-line factors. Each feature's sigma
 includes stage one's rate uncertainty (``sigma_flow^2 + h_i C_omega h_i^T``, ``C_omega`` the
 rates' marginal covariance); that error is common to a frame's features, so the reported angle
-covariance adds ``G C_omega G^T`` (:meth:`WindAngleStage.rate_term`) to the graph's marginal.
+covariance adds its effect on the angles (:meth:`WindAngleStage.rate_term`) to the graph's
+marginal.
 """
 from dataclasses import replace
 
@@ -154,28 +155,37 @@ class WindAngleStage:
         """Next prior-only frame's initial angles: the latest estimate."""
         self.previous = np.asarray(angles, float)
 
-    def rate_term(self, k, angles):
+    def rate_term(self, k, angles, graph_cov=None):
         """Covariance (2x2, rad^2) the error of stage one's rates adds to frame ``k``'s angles.
 
-        The rates' error is common to all of a frame's features (their per-feature sigmas only
-        count its share of each residual, as if independent): it shifts the frame's flow-line
-        fit by ``G d`` (:func:`vgraph.factors.gtsam_factors.wind_angle_rate_sensitivity`), hence
-        ``G C_omega G^T``. Stage one's errors are correlated over neighbouring frames (its
-        random walk), so the angle walk does not average them away: the term is added to the
-        graph's marginal as it stands. Zero for frames without features or covariance.
+        The rates' error ``d`` is common to all of a frame's features (their per-feature sigmas
+        only count its share of each residual, as if independent): it shifts the frame's
+        flow-line fit by ``G d`` (:func:`vgraph.factors.gtsam_factors.wind_angle_rate_sensitivity`).
+        The graph's angles move by the fit's share of their information: ``S G d`` with
+        ``S = graph_cov I_f`` (``I_f`` the frame's flow-line information,
+        :func:`~vgraph.factors.gtsam_factors.wind_angle_fit_information`), hence
+        ``S G C_omega G^T S^T``. Where the frame's own factors alone place its angles
+        (``graph_cov = I_f^-1``) that is ``G C_omega G^T``; where chords and the angle walk carry
+        them, less (the full term there made alpha and beta sigmas 1.5-2x their errors:
+        docs/tuning.md, "The default smoother's sigmas on the suite"). ``graph_cov`` None: the
+        full term. Zero for frames without features or covariance.
         """
         if k not in self.fits:
             return np.zeros((2, 2))
         features, sigma, cov = self.fits[k]
-        p = self.log.params
-        G = gf.wind_angle_rate_sensitivity(*features, self.log.R_body_paper, angles, sigma,
-                                           p.robust_kernel, p.robust_threshold)
+        p, R = self.log.params, self.log.R_body_paper
+        G = gf.wind_angle_rate_sensitivity(*features, R, angles, sigma, p.robust_kernel,
+                                           p.robust_threshold)
+        if graph_cov is not None:
+            G = graph_cov @ gf.wind_angle_fit_information(*features, R, angles, sigma,
+                                                          p.robust_kernel,
+                                                          p.robust_threshold) @ G
         return G @ cov @ G.T
 
     def angle_covariance(self, k, angles, graph_cov):
         """Frame ``k``'s angle covariance (2x2, rad^2): the graph's marginal ``graph_cov`` plus
-        :meth:`rate_term`."""
-        return graph_cov + self.rate_term(k, angles)
+        :meth:`rate_term` at its share of the angles' information."""
+        return graph_cov + self.rate_term(k, angles, graph_cov)
 
     def forget(self, k):
         """Drop frame ``k``'s stored fit (a causal run reports each frame once, then needs it no
