@@ -37,6 +37,7 @@ from vgraph.results import estimates_to_columns
 STAGES = (("batch LM", backends.BatchBackend, "estimate"),
           ("marginals", backends.BatchBackend, "marginal"),
           ("initial guesses", rates, "initial_guess"),
+          ("initial guesses", rates.RateStage, "search_valleys"),
           ("chords", estimators.TwoStageRun, "chord_between"),
           ("chords", estimators.TwoStageRun, "chords_between"),
           ("screening test", estimators, "inconsistent_tracks"))

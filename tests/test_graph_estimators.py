@@ -321,6 +321,36 @@ def test_valley_search_only_on_weak_parallax(monkeypatch):
     assert prepare_log(far, cam, GraphParameters(), causal=True).valley_search_deg == 0.0
 
 
+def test_valley_searches_done_together_are_those_of_one_frame_at_a_time(monkeypatch):
+    """initial.search_valleys_from_j3 (every frame's two solves run together) leaves in each
+    frame's ``valleys`` the bytes valley_candidates gives frame by frame from its J3 solve, and
+    valley_candidates then looks them up without a solve; any other start is solved."""
+    cam = _camera()
+    far, *_ = _flows(cam, n_frames=8, n_features=60, sigma_px=0.5, seed=3, depth_m=(1e3, 4e3))
+    params = GraphParameters(pixel_noise_px=0.5)
+    together, alone = prepare_log(far, cam, params), prepare_log(far, cam, params)
+    initial.search_valleys_from_j3(together, together.frames, together.sigma_flow)
+    calls = []
+    refine = initial.refined_guesses
+    monkeypatch.setattr(initial, "refined_guesses", lambda *a: calls.append(1) or refine(*a))
+    found = 0
+    for a, b in zip(together.frames, alone.frames):
+        expect = initial.valley_candidates(b, alone, alone.sigma_flow, *b.j3_guess)
+        before = len(calls)
+        got = initial.valley_candidates(a, together, together.sigma_flow, *a.j3_guess)
+        assert len(calls) == before  # looked up
+        assert len(got) == len(expect)
+        for (w, t), (w2, t2) in zip(got, expect):
+            assert w.tobytes() == w2.tobytes() and t.tobytes() == t2.tobytes()
+        found += len(got)
+    assert found > 0 and len(calls) >= 2  # some frames searched (weak parallax) and kept
+    frame = together.frames[3]
+    before = len(calls)
+    initial.valley_candidates(frame, together, together.sigma_flow, frame.j3_guess[0] + 1e-3,
+                              frame.j3_guess[1])
+    assert len(calls) == before + 1
+
+
 def test_the_fixed_lag_rate_walk_is_huber():
     """Resolved per mode: Huber at CAUSAL_RATE_WALK_HUBER sigmas in a causal run (a 10-sigma
     step costs k |x| - k^2 / 2, not x^2 / 2), Gaussian offline; a bad threshold is refused."""

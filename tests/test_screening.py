@@ -58,6 +58,25 @@ def test_only_the_tracks_asked_are_tested():
     assert ledger.inconsistent(np.array([3])) == set()
 
 
+def test_a_ledger_slots_tracks_in_order_of_first_appearance():
+    """TrackLedger's slots as a dict.setdefault id by id gives them (repeats within one add,
+    ids seen in an earlier add), and its sums those of adding row by row."""
+    rng = np.random.default_rng(0)
+    ledger, slots, sums = TrackLedger(), {}, {}
+    for _ in range(3):
+        ids = rng.integers(0, 3000, size=5000)
+        z = rng.normal(size=5000)
+        ledger.add(ids, z)
+        for i, x in zip(ids.tolist(), z.tolist()):
+            slots.setdefault(i, len(slots))
+            sums[i] = sums.get(i, 0.0) + x * x
+    assert list(ledger.slot.items()) == list(slots.items())
+    for i, at in slots.items():
+        assert ledger.sum_sq[at] == pytest.approx(sums[i], rel=1e-12)
+    unseen = ledger._slots(np.array([5000, next(iter(slots))]), grow=False)
+    assert unseen.tolist() == [-1, 0]
+
+
 def test_a_fast_turning_track_has_its_truncation_in_its_sigma():
     """Flows whose second difference is far above the noise (a near point turning fast) get a
     factor below 1; a steady track and a lone flow keep 1."""

@@ -41,8 +41,8 @@ CHUNKED_ABOVE_FRAMES = 900
 
 def sub_log(log, lo, hi):
     """Frames ``lo .. hi - 1`` of a :class:`PreparedLog` as a log of their own (re-indexed from
-    0; same noise, parameters and mount; each frame's cached J3 solve and initial guesses
-    shared)."""
+    0; same noise, parameters and mount; each frame's cached J3 solve, initial guesses and valley
+    searches shared)."""
     frames = []
     for k in range(lo, hi):
         f = log.frames[k]
@@ -50,6 +50,7 @@ def sub_log(log, lo, hi):
         # the per-frame solve is the frame's own: solve it once, not once per chunk holding it
         sub.__dict__["j3_guess"] = f.j3_guess
         sub.__dict__["guesses"] = f.guesses
+        sub.__dict__["valleys"] = f.valleys
         frames.append(sub)
     dt = log.dt_s[lo:hi].copy()
     dt[0] = log.dt_s[0]  # the log's nominal interval (the first frame has no predecessor)

@@ -331,6 +331,8 @@ class GraphEstimator:
         if moving is not None:
             # five unknowns (rates, direction) per frame that starts away from its optimum
             run.rate_backend.free_dims = 5 * max(1, moving)
+        if not run.rate_backend.incremental:
+            run.rates.search_valleys(log.sigma_flow)
         for k in progress_steps(len(log.frames), stage, progress):
             run.add_rates(k, log.sigma_flow)
         return run, [run.rates_of(k, marginal=False) for k in range(len(log.frames))]

@@ -133,19 +133,54 @@ def refined_guesses(frame, sigma_flow, params, omega0, starts):
     list of (omega_body, t_cam)
         One per start, in order.
     """
-    f, R = frame.flow, frame.R_body_paper
-    meas, sig = (f.mu, f.nu, f.mu_dot, f.nu_dot), np.full(len(f), sigma_flow)
-    rows_of = {}  # the features stacked once per number of solves evaluated together
-    omega0 = np.asarray(omega0, float)
+    return refined_guesses_many([(frame, omega0, starts)], sigma_flow, params)[0]
+
+
+def refined_guesses_many(jobs, sigma_flow, params):
+    """:func:`refined_guesses` of several frames, every solve of every frame run together (one
+    numpy pass per step over the rows of all the solves still running); each the same bytes as
+    alone.
+
+    Parameters
+    ----------
+    jobs : list of (frame, omega0, starts)
+        Frames of one log (one ``R_body_paper``), each with its rates to start from (body axes,
+        rad/s) and its directions to start from (paper camera axes, unit).
+    sigma_flow : float
+        Flow noise, 1/s.
+    params : GraphParameters
+
+    Returns
+    -------
+    list of list of (omega_body, t_cam)
+        Per job, one per start, in order.
+    """
+    if not jobs:
+        return []
+    R = jobs[0][0].R_body_paper
+    problems = [(j, np.asarray(omega0, float), t0)  # (job, omega0, t0) per solve
+                for j, (_, omega0, starts) in enumerate(jobs) for t0 in starts]
+    if not problems:
+        return [[] for _ in jobs]
+    flows = [job[0].flow for job in jobs]
+    # every solve's features stacked once; the solves still running are a subset of its rows
+    full = gf.stacked_features([(flows[j].mu, flows[j].nu, flows[j].mu_dot, flows[j].nu_dot)
+                                for j, _, _ in problems],
+                               [np.full(len(flows[j]), sigma_flow) for j, _, _ in problems])
+    rows_of = {}  # the last subset's rows (the set of running solves only shrinks)
     prior_sigma = float(params.initial_rate_sigma)
     kernel, k = params.robust_kernel, params.robust_threshold
     prior_J = np.hstack([np.eye(3) / prior_sigma, np.zeros((3, 2))])
 
+    def subset(ps):
+        if ps not in rows_of:
+            rows_of.clear()
+            rows_of[ps] = _stacked_subset(full, np.asarray(ps))
+        return rows_of[ps]
+
     def rows_many(asked):
         n = len(asked)
-        if n not in rows_of:
-            rows_of[n] = gf.stacked_features([meas] * n, [sig] * n)
-        s_ = rows_of[n]
+        s_ = subset(tuple(p for p, _ in asked))
         state = np.empty((n, 12))  # per solve: R^T omega, t, the Unit3 basis (row-major)
         for m, (_, (omega, unit)) in enumerate(asked):
             Hd = np.zeros((3, 2), order="F")
@@ -157,10 +192,10 @@ def refined_guesses(frame, sigma_flow, params, omega0, starts):
         r, J_w, J_t = gf.stacked_rows(s_, R, True, kernel, k, cols[:3], cols[3:6], cols[6:],
                                       True)
         out = []
-        for m, (_, (omega, _)) in enumerate(asked):
+        for m, (p, (omega, _)) in enumerate(asked):
             a = s_["starts"][m]
             b = a + s_["counts"][m] + 1
-            out.append((np.concatenate([r[a:b], (omega - omega0) / prior_sigma]),
+            out.append((np.concatenate([r[a:b], (omega - problems[p][1]) / prior_sigma]),
                         np.vstack([np.hstack([J_w[a:b], J_t[a:b]]), prior_J])))
         return out
 
@@ -168,15 +203,59 @@ def refined_guesses(frame, sigma_flow, params, omega0, starts):
         return x[0] + delta[:3], x[1].retract(delta[3:])
 
     solved = dense_levenberg_marquardt_many(rows_many, [(omega0, gtsam.Unit3(t0))
-                                                        for t0 in starts],
+                                                        for _, omega0, t0 in problems],
                                             retract, 5, params.max_iterations)
-    out = []
-    for omega, unit in solved:
+    out = [[] for _ in jobs]
+    for (j, _, _), (omega, unit) in zip(problems, solved):
+        f = flows[j]
         t = unit.point3()
         if not expands(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega, t):
             t = -t  # the mirror solution of Eq. 38
-        out.append((omega, t))
+        out[j].append((omega, t))
     return out
+
+
+def _stacked_subset(full, ps):
+    """The rows of :func:`~vgraph.factors.gtsam_factors.stacked_features` ``full`` of its frames
+    ``ps`` (indices, increasing), as ``stacked_features`` of those frames alone gives them."""
+    counts = full["counts"][ps]
+    if len(ps) == len(full["counts"]):
+        return full
+    rows = np.repeat(np.isin(np.arange(len(full["counts"])), ps), full["counts"] + 1)
+    loss_row = np.cumsum(counts + 1) - 1
+    out = {name: full[name][rows] for name in ("mu", "nu", "mu_dot", "nu_dot", "sig", "feature")}
+    out.update(A0=tuple(x[rows] for x in full["A0"]), A1=tuple(x[rows] for x in full["A1"]),
+               counts=counts, starts=loss_row - counts,
+               frame_of=np.repeat(np.arange(len(counts)), counts + 1), loss_row=loss_row)
+    return out
+
+
+def _valley_starts(frame, log, sigma_flow, omega, t):
+    """The two directions :func:`valley_candidates` solves the frame from, or None where it
+    does not search (the search off, no features, strong parallax)."""
+    step = np.deg2rad(log.valley_search_deg)
+    if step == 0 or not frame.ok:
+        return None
+    f, R = frame.flow, frame.R_body_paper
+    mu_T, nu_T, _ = translational_flow_estimate(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega)
+    if np.median(np.hypot(mu_T, nu_T)) >= VALLEY_SEARCH_MAX_SNR * sigma_flow:
+        return None  # strong parallax: one valley; a frame's far minima are outliers' doing
+    alpha, beta = wind_angles_of_direction(t, R)
+    return [R.T @ direction_of_wind_angles((alpha + sign * step, beta)) for sign in (1.0, -1.0)]
+
+
+def _valley_kept(log, t, solved):
+    """Of the valley search's solutions ``solved``, those between half and twice its step from
+    ``t``."""
+    step = np.deg2rad(log.valley_search_deg)
+    return [(w, t_alt) for w, t_alt in solved
+            if np.cos(2.0 * step) <= np.dot(t_alt, t) <= np.cos(0.5 * step)]
+
+
+def _valley_key(log, sigma_flow, omega, t):
+    """What :func:`valley_candidates` of a frame is a function of, besides the frame."""
+    return (np.asarray(omega, float).tobytes() + np.asarray(t, float).tobytes(),
+            float(sigma_flow), log.valley_search_deg, log.params)
 
 
 def valley_candidates(frame, log, sigma_flow, omega, t):
@@ -188,25 +267,50 @@ def valley_candidates(frame, log, sigma_flow, omega, t):
     swap the chain's start for the frame's noisier robust optimum), farther ones the frame's
     degenerate far-off-image FOEs. docs/tuning.md#graphparametersvalley_search_deg
 
+    Looked up first in the frame's ``valleys`` (:func:`search_valleys_from_j3`: every frame's
+    search from its J3 solve, run together).
+
     Returns
     -------
     list of (omega_body, t_cam)
         Empty with the search off, on a frame without features or on strong parallax.
     """
-    step = np.deg2rad(log.valley_search_deg)
-    if step == 0 or not frame.ok:
+    found = frame.valleys.get(_valley_key(log, sigma_flow, omega, t))
+    if found is not None:
+        return list(found)
+    starts = _valley_starts(frame, log, sigma_flow, omega, t)
+    if starts is None:
         return []
-    f, R = frame.flow, frame.R_body_paper
-    mu_T, nu_T, _ = translational_flow_estimate(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega)
-    if np.median(np.hypot(mu_T, nu_T)) >= VALLEY_SEARCH_MAX_SNR * sigma_flow:
-        return []  # strong parallax: one valley; a frame's far minima are outliers' doing
-    out = []
-    alpha, beta = wind_angles_of_direction(t, R)
-    starts = [R.T @ direction_of_wind_angles((alpha + sign * step, beta)) for sign in (1.0, -1.0)]
-    for w, t_alt in refined_guesses(frame, sigma_flow, log.params, omega, starts):
-        if np.cos(2.0 * step) <= np.dot(t_alt, t) <= np.cos(0.5 * step):
-            out.append((w, t_alt))
-    return out
+    return _valley_kept(log, t, refined_guesses(frame, sigma_flow, log.params, omega, starts))
+
+
+def search_valleys_from_j3(log, frames, sigma_flow):
+    """:func:`valley_candidates` of each of ``frames`` (of ``log``) from its J3 solve, the
+    solves of all of them run together (:func:`refined_guesses_many`), into each frame's
+    ``valleys`` (the same bytes as one frame at a time).
+
+    Ahead of stage one's chain of initial guesses, which asks for the search from the best
+    candidate of each frame in turn: on the paper flight that is the J3 solve in 82% of the
+    frames, and one numpy pass per step over every frame's rows costs less than the Python
+    around one frame's two solves.
+    """
+    jobs, keys = [], []
+    for frame in frames:
+        guess = frame.j3_guess if frame.ok and log.params.use_frame_solver else None
+        if guess is None:
+            continue
+        key = _valley_key(log, sigma_flow, *guess)
+        if key in frame.valleys:
+            continue
+        starts = _valley_starts(frame, log, sigma_flow, *guess)
+        if starts is None:
+            frame.valleys[key] = ()
+            continue
+        jobs.append((frame, guess[0], starts))
+        keys.append(key)
+    for (frame, _, _), key, solved in zip(jobs, keys,
+                                          refined_guesses_many(jobs, sigma_flow, log.params)):
+        frame.valleys[key] = tuple(_valley_kept(log, frame.j3_guess[1], solved))
 
 
 def initial_guess(frame, log, sigma_flow, previous, first=False, warm=None):

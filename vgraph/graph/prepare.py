@@ -54,6 +54,13 @@ class PreparedFrame:
         chain of guesses soon runs into the earlier one's, and is not searched again."""
         return {}
 
+    @cached_property
+    def valleys(self):
+        """``{arguments: ((omega_body, t_cam), ...)}``: the frame's valley searches done ahead
+        of its initial guesses (:func:`vgraph.graph.initial.search_valleys_from_j3`), looked up
+        by :func:`vgraph.graph.initial.valley_candidates`."""
+        return {}
+
 
 @dataclass(frozen=True, eq=False)
 class PreparedLog:

@@ -16,7 +16,7 @@ from vgraph.factors import gtsam_factors as gf
 from vgraph.factors import track_factors as tf
 
 from .attitude import attitude_step, gauge_prior, next_attitude
-from .initial import initial_guess, nominal_direction
+from .initial import initial_guess, nominal_direction, search_valleys_from_j3
 from .priors import chain_start, direction_walk, rate_walk
 
 
@@ -122,6 +122,17 @@ class RateStage:
             self._add_attitude(k, omega0, graph, values, keys)
         self.previous = (omega0, t0)
         return graph, values, keys
+
+    def search_valleys(self, sigma_flow):
+        """The valley search of every frame that will need an initial guess, from its J3 solve,
+        done ahead and together (:func:`~vgraph.graph.initial.search_valleys_from_j3`): the
+        chain of guesses then looks each frame's up where the J3 solve is its best start. For a
+        batch solve, before the first :meth:`frame` (an incremental one may change the flow
+        noise or the frames as it goes)."""
+        frames = [f for f in self.log.frames
+                  if not (f.ok and self.keep is not None and self.keep[f.k]
+                          and self.warm is not None and self.warm[f.k][1] is not None)]
+        search_valleys_from_j3(self.log, frames, sigma_flow)
 
     def _add(self, graph, factor, stacked=False):
         """``factor`` into ``graph``, and into :attr:`rest` unless a stacked one makes it."""

@@ -95,11 +95,21 @@ class TrackLedger:
         self.count = np.zeros(1024, dtype=np.int64)
 
     def _slots(self, track_ids, grow):
-        ids = np.asarray(track_ids).tolist()
+        """Each id's slot (-1 where unseen and not ``grow``); with ``grow`` an unseen id gets
+        the next free slot in order of first appearance (as ``dict.setdefault`` id by id).
+        The dictionary is consulted once per distinct id, not per row: the offline screening
+        adds every frame's ~10^5 rows in one call."""
+        ids = np.asarray(track_ids)
+        unique, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
+        known = np.array([self.slot.get(i, -1) for i in unique.tolist()], dtype=np.int64)
+        if grow:
+            new = np.flatnonzero(known < 0)
+            new = new[np.argsort(first[new], kind="stable")]  # in order of first appearance
+            known[new] = len(self.slot) + np.arange(len(new))
+            self.slot.update(zip(unique[new].tolist(), known[new].tolist()))
+        slots = known[inverse.reshape(-1)]
         if not grow:
-            return np.array([self.slot.get(i, -1) for i in ids], dtype=np.int64)
-        slots = np.array([self.slot.setdefault(i, len(self.slot)) for i in ids],
-                         dtype=np.int64)
+            return slots
         if len(self.slot) > len(self.count):
             size = 2 * len(self.slot)
             self.sum_sq = np.concatenate([self.sum_sq, np.zeros(size - len(self.sum_sq))])
