@@ -17,6 +17,8 @@ covariances:
 import gtsam
 import numpy as np
 
+from vgraph.frame.least_squares import solve_small
+
 from .parameters import FIRST_FRAME_EXTRA_UPDATES, LM_COST_DECREASE_PER_DIM, LM_RELATIVE_ERROR_TOL
 
 
@@ -279,13 +281,14 @@ def _dense_descent(x0, retract, dim, max_iterations):
 
     def propose(x, error, model, lam):
         r, J, JtJ, g = model
-        try:
-            delta = -np.linalg.solve(JtJ + lam * eye, g)
-        except np.linalg.LinAlgError:  # indefinite: damp harder
-            return None
+        # np.linalg.solve's LAPACK routine without its per-call checks (the same bytes); a
+        # singular system gives NaN, as an indefinite one: damp harder
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            delta = -solve_small(JtJ + lam * eye, g)
         if not np.all(np.isfinite(delta)):
             return None
-        predicted = error - 0.5 * float((r + J @ delta) @ (r + J @ delta))
+        model_rows = r + J @ delta
+        predicted = error - 0.5 * float(model_rows @ model_rows)
         return retract(x, delta), predicted, None
 
     rows0 = yield x0
