@@ -429,23 +429,25 @@ def chords_residuals(chords, flows):
     return [(ids, zc) for (ids, _, _), zc in zip(pieces, z)]
 
 
-def _chord_error(chord, this, values, H):
-    keys = this.keys()
+def _chord_error(chord, keys, this, values, H):
     ab = np.array([values.atVector(key) for key in keys])  # (n, 2)
     ca, sa, cb, sb = np.cos(ab[:, 0]), np.sin(ab[:, 0]), np.cos(ab[:, 1]), np.sin(ab[:, 1])
-    # velocity_direction_from_wind_angles, vectorised over the pair's frames
-    d = np.column_stack([ca * cb, sb, sa * cb])
+    n = len(keys)
+    # velocity_direction_from_wind_angles, vectorised over the pair's frames (filled in place:
+    # np.column_stack's checks cost more than the arithmetic at 46 frames)
+    d = np.empty((n, 3))
+    d[:, 0], d[:, 1], d[:, 2] = ca * cb, sb, sa * cb
     S = np.einsum("mij,mj->i", chord.M, d)
     s = np.linalg.norm(S)
     c = S / s
     if H is not None:
         P = chord.basis.T @ (np.eye(3) - np.outer(c, c)) / s  # (2, 3)
-        zero = np.zeros_like(ca)
-        Hd = np.stack([np.column_stack([-sa * cb, zero, ca * cb]),
-                       np.column_stack([-ca * sb, cb, -sa * sb])], axis=2)  # (n, 3, 2)
+        Hd = np.zeros((n, 3, 2))  # d d / d (alpha, beta) per frame
+        Hd[:, 0, 0], Hd[:, 2, 0] = -sa * cb, ca * cb
+        Hd[:, 0, 1], Hd[:, 1, 1], Hd[:, 2, 1] = -ca * sb, cb, -sa * sb
         J = np.einsum("ai,mij,mjb->mab", P, chord.M, Hd)
-        for m in range(len(keys)):
-            H[m] = np.asfortranarray(J[m])
+        for m in range(n):
+            H[m] = J[m]  # GTSAM copies it into a column-major matrix
     return chord.basis.T @ c
 
 
@@ -454,4 +456,4 @@ def chord_factor(chord):
     tangent basis (2,), with the measured covariance."""
     keys = [A(m) for m in range(chord.i, chord.j + 1)]
     return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Covariance(chord.cov), keys,
-                              partial(_chord_error, chord))
+                              partial(_chord_error, chord, keys))
