@@ -138,3 +138,39 @@ def test_chords_solved_together_match_each_solved_alone():
         ids_1, z_1 = chord_residuals(chord, flows[chord.i], flows[chord.j])
         np.testing.assert_array_equal(ids, ids_1)
         np.testing.assert_allclose(z, z_1, rtol=1e-9, atol=1e-12)
+
+
+def test_chord_factor_jacobians_match_numerical_derivatives():
+    """The chord factor's analytic Jacobian with respect to each frame's (alpha, beta) equals
+    gtsam's numerical derivative of its whitened error; its unwhitened error is the chord the
+    angles predict, in the measured chord's basis."""
+    from gtsam.symbol_shorthand import A
+    from gtsam.utils.numerical_derivative import numericalDerivative11
+
+    from vgraph.graph.chords import Chord, chord_factor
+
+    rng = np.random.default_rng(0)
+    n = 6
+    basis = np.linalg.qr(rng.normal(size=(3, 3)))[0][:, :2]
+    chord = Chord(3, 3 + n - 1, np.cross(basis[:, 0], basis[:, 1]), basis,
+                  np.array([[2e-4, 5e-5], [5e-5, 1e-4]]), rng.normal(size=(n, 3, 3)), np.eye(3),
+                  1e-3, np.eye(3))
+    factor = chord_factor(chord)
+    values = gtsam.Values()
+    angles = rng.normal(scale=0.2, size=(n, 2))
+    for m in range(n):
+        values.insert(A(3 + m), angles[m])
+    J, _ = factor.linearize(values).jacobian()  # whitened, the keys' blocks in order
+    for m in range(n):
+        def whitened(x, m=m):
+            v = gtsam.Values(values)
+            v.update(A(3 + m), x)
+            return factor.whitenedError(v)
+
+        numerical = numericalDerivative11(whitened, angles[m].copy())
+        np.testing.assert_allclose(J[:, 2 * m:2 * m + 2], numerical, rtol=1e-6, atol=1e-8)
+    d = np.column_stack([np.cos(angles[:, 0]) * np.cos(angles[:, 1]), np.sin(angles[:, 1]),
+                         np.sin(angles[:, 0]) * np.cos(angles[:, 1])])
+    S = np.einsum("mij,mj->i", chord.M, d)
+    np.testing.assert_allclose(factor.unwhitenedError(values), basis.T @ (S / np.linalg.norm(S)),
+                               rtol=1e-12, atol=1e-15)
