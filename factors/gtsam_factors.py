@@ -535,8 +535,8 @@ class StackedRatesFoe:
         a = self._stacked["starts"][index]
         b = a + self._stacked["counts"][index] + 1
         if H is not None:
-            H[0] = np.asfortranarray(J_w[a:b])
-            H[1] = np.asfortranarray(J_t[a:b])
+            H[0] = J_w[a:b]  # GTSAM copies each into a column-major matrix
+            H[1] = J_t[a:b]
         return e[a:b].copy()
 
     def _alone(self, index, values, H):

@@ -153,7 +153,7 @@ class StackedAttitudeKinematics:
         e, J = self._rows
         if H is not None:
             for i in range(4):
-                H[i] = np.asfortranarray(J[i][index])
+                H[i] = J[i][index]  # GTSAM copies each into a column-major matrix
         return e[index].copy()
 
     def cost(self, values):
