@@ -329,6 +329,7 @@ def test_valley_searches_done_together_are_those_of_one_frame_at_a_time(monkeypa
     far, *_ = _flows(cam, n_frames=8, n_features=60, sigma_px=0.5, seed=3, depth_m=(1e3, 4e3))
     params = GraphParameters(pixel_noise_px=0.5)
     together, alone = prepare_log(far, cam, params), prepare_log(far, cam, params)
+    monkeypatch.setattr(initial, "VALLEY_BATCH_FRAMES", 3)  # batches, the last one short
     initial.search_valleys_from_j3(together, together.frames, together.sigma_flow)
     calls = []
     refine = initial.refined_guesses

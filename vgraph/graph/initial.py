@@ -308,9 +308,19 @@ def search_valleys_from_j3(log, frames, sigma_flow):
             continue
         jobs.append((frame, guess[0], starts))
         keys.append(key)
-    for (frame, _, _), key, solved in zip(jobs, keys,
-                                          refined_guesses_many(jobs, sigma_flow, log.params)):
-        frame.valleys[key] = tuple(_valley_kept(log, frame.j3_guess[1], solved))
+    for a in range(0, len(jobs), VALLEY_BATCH_FRAMES):
+        batch = jobs[a:a + VALLEY_BATCH_FRAMES]
+        for (frame, _, _), key, solved in zip(batch, keys[a:a + VALLEY_BATCH_FRAMES],
+                                              refined_guesses_many(batch, sigma_flow,
+                                                                   log.params)):
+            frame.valleys[key] = tuple(_valley_kept(log, frame.j3_guess[1], solved))
+
+
+#: Frames whose valley searches :func:`search_valleys_from_j3` runs together: a step's rows of
+#: 32 frames' 64 solves (~14,000 rows at 220 features) stay in cache; the paper flight's 601
+#: frames at once took 0.95-1.36 s, in batches of 32 0.87-0.92 s, one by one 1.56-1.59 s
+#: (docs/tuning.md, "The smoother's speed", session 9).
+VALLEY_BATCH_FRAMES = 32
 
 
 def initial_guess(frame, log, sigma_flow, previous, first=False, warm=None):
