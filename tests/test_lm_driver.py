@@ -114,7 +114,8 @@ def test_stiff_graph_gets_its_marginals_where_gtsam_calls_it_indeterminate():
     rng = np.random.default_rng(0)
     for k in range(n):
         values.insert(X(k), rng.normal(size=3))
-        graph.add(gtsam.PriorFactorVector(X(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+        graph.add(gtsam.PriorFactorVector(X(k), np.zeros(3),
+                                          gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
         if k:
             graph.add(gtsam.BetweenFactorVector(X(k - 1), X(k), np.zeros(3),
                                                 gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))

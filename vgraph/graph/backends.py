@@ -428,7 +428,7 @@ def stiff_marginals(linear, values):
         marginals = DenseMarginals(linear, values, scaled=True)
     except RuntimeError:
         return False
-    return marginals if marginals._L_inv is not None else False
+    return marginals if marginals.positive_definite else False
 
 
 class DenseMarginals:
@@ -467,6 +467,11 @@ class DenseMarginals:
             self._L_inv = np.linalg.inv(L)
         except np.linalg.LinAlgError:
             self._L_inv = None
+
+    @property
+    def positive_definite(self):
+        """Whether the covariances exist (GTSAM's, or the dense factorisation succeeded)."""
+        return self._gtsam is not None or self._L_inv is not None
 
     def marginalCovariance(self, key):
         if self._gtsam is not None:
