@@ -101,7 +101,7 @@ class RateStage:
         p = log.params
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         warm = None if self.warm is None or self.warm[k][1] is None else self.warm[k]
-        if warm is not None and frame.ok and self.keep is not None and self.keep[k]:
+        if self._keeps_warm(k):
             omega0, t0 = (np.asarray(x, float) for x in warm)
         else:
             omega0, t0 = self._guess(frame, sigma_flow, warm)
@@ -129,10 +129,14 @@ class RateStage:
         chain of guesses then looks each frame's up where the J3 solve is its best start. For a
         batch solve, before the first :meth:`frame` (an incremental one may change the flow
         noise or the frames as it goes)."""
-        frames = [f for f in self.log.frames
-                  if not (f.ok and self.keep is not None and self.keep[f.k]
-                          and self.warm is not None and self.warm[f.k][1] is not None)]
+        frames = [f for f in self.log.frames if not self._keeps_warm(f.k)]
         search_valleys_from_j3(self.log, frames, sigma_flow)
+
+    def _keeps_warm(self, k):
+        """Frame ``k`` starts from its warm start as it is (kept, with features and a warm
+        direction), without an initial guess."""
+        return (self.log.frames[k].ok and self.keep is not None and self.keep[k]
+                and self.warm is not None and self.warm[k][1] is not None)
 
     def _add(self, graph, factor, stacked=False):
         """``factor`` into ``graph``, and into :attr:`rest` unless a stacked one makes it."""
