@@ -399,7 +399,7 @@ def wind_feature_sigmas(mu, nu, mu_T, nu_T, t_cam, sigma_flow, rate_covariance_c
 
 
 def wind_angle_rate_sensitivity(mu, nu, mu_T, nu_T, R_body_paper, angles, sigma, kernel=None,
-                                k=1.345):
+                                k=1.345, return_information=False):
     """How a frame's flow-line fit of (alpha, beta) moves with an error in the removed rates.
 
     An error ``d`` in stage one's body rates shifts every feature's translational flow by
@@ -420,31 +420,16 @@ def wind_angle_rate_sensitivity(mu, nu, mu_T, nu_T, R_body_paper, angles, sigma,
         Per-feature residual sigma, 1/s.
     kernel : {"huber", "cauchy"} or None
     k : float
+    return_information : bool
+        Also return the fit's information on the angles, ``J_a^T W J_a``.
 
     Returns
     -------
-    array, shape (2, 3)
+    G : array, shape (2, 3)
         ``d(alpha, beta) / d(omega_body)``, s; NaN if the frame does not determine the angles.
+    information : array, shape (2, 2)
+        1/rad^2; only with ``return_information``.
     """
-    info, cross = _wind_fit_normal_equations(mu, nu, mu_T, nu_T, R_body_paper, angles, sigma,
-                                             kernel, k)
-    try:
-        return -np.linalg.solve(info, cross)
-    except np.linalg.LinAlgError:
-        return np.full((2, 3), np.nan)
-
-
-def wind_angle_fit_information(mu, nu, mu_T, nu_T, R_body_paper, angles, sigma, kernel=None,
-                               k=1.345):
-    """A frame's flow-line information on (alpha, beta), ``J_a^T W J_a`` (2x2, 1/rad^2), at the
-    IRLS weights of :func:`wind_angle_rate_sensitivity` (same parameters)."""
-    return _wind_fit_normal_equations(mu, nu, mu_T, nu_T, R_body_paper, angles, sigma, kernel,
-                                      k)[0]
-
-
-def _wind_fit_normal_equations(mu, nu, mu_T, nu_T, R_body_paper, angles, sigma, kernel, k):
-    """``(J_a^T W J_a, J_a^T W J_w)``, shapes (2, 2) and (2, 3): the weighted flow-line
-    residuals' Jacobians in the angles and in the body rates, at the kernel's IRLS weights."""
     meas = tuple(_feature_arrays(mu, nu, mu_T, nu_T))
     R = _check_rotation(R_body_paper)
     angles = np.asarray(angles, dtype=float)
@@ -452,7 +437,12 @@ def _wind_fit_normal_equations(mu, nu, mu_T, nu_T, R_body_paper, angles, sigma, 
     J_w = J_w_cam @ R.T  # d e / d omega_body
     sig = np.broadcast_to(np.asarray(sigma, dtype=float), e.shape)
     w = robust_weights(e / sig, kernel, k) / sig ** 2
-    return J_a.T @ (w[:, None] * J_a), J_a.T @ (w[:, None] * J_w)
+    info = J_a.T @ (w[:, None] * J_a)
+    try:
+        G = -np.linalg.solve(info, J_a.T @ (w[:, None] * J_w))
+    except np.linalg.LinAlgError:
+        G = np.full((2, 3), np.nan)
+    return (G, info) if return_information else G
 
 
 # --------------------------------------------------------------------------- direction smoothness

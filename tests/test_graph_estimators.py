@@ -276,8 +276,9 @@ def test_wind_angle_sigmas_include_the_rate_uncertainty():
     # other evidence holds three times as much
     features, sigma, _ = two.fits[k]
     p = setup.params
-    info = gf.wind_angle_fit_information(*features, cam.R_body_paper, angles, sigma,
-                                         p.robust_kernel, p.robust_threshold)
+    _, info = gf.wind_angle_rate_sensitivity(*features, cam.R_body_paper, angles, sigma,
+                                             p.robust_kernel, p.robust_threshold,
+                                             return_information=True)
     np.testing.assert_allclose(two.rate_term(k, angles, np.linalg.inv(info)), full, rtol=1e-9)
     np.testing.assert_allclose(two.rate_term(k, angles, np.linalg.inv(info) / 4.0), full / 16.0,
                                rtol=1e-9)

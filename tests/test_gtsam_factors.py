@@ -313,7 +313,8 @@ def test_wind_angle_fit_information_is_the_frame_factors_hessian():
     features[2][:4] += 0.05  # outliers: Huber weights below 1
     sigma = 0.002
     angles = np.array(frames.wind_angles_from_velocity(R @ t), dtype=float) + 0.01
-    info = gf.wind_angle_fit_information(*features, R, angles, sigma, "huber", 1.345)
+    _, info = gf.wind_angle_rate_sensitivity(*features, R, angles, sigma, "huber", 1.345,
+                                             return_information=True)
     graph = gtsam.NonlinearFactorGraph()
     graph.add(gf.wind_angle_frame_factor(A(0), *features, R, sigma, "huber", 1.345))
     v = gtsam.Values()
@@ -322,7 +323,8 @@ def test_wind_angle_fit_information_is_the_frame_factors_hessian():
     ordering.push_back(A(0))
     hessian, _ = graph.linearize(v).hessian(ordering)
     np.testing.assert_allclose(info, hessian, rtol=1e-9)
-    plain = gf.wind_angle_fit_information(*features, R, angles, sigma)
+    _, plain = gf.wind_angle_rate_sensitivity(*features, R, angles, sigma,
+                                              return_information=True)
     assert not np.allclose(plain, info, rtol=1e-3)  # the outliers' weights do count
 
 

@@ -162,24 +162,21 @@ class WindAngleStage:
         only count its share of each residual, as if independent): it shifts the frame's
         flow-line fit by ``G d`` (:func:`vgraph.factors.gtsam_factors.wind_angle_rate_sensitivity`).
         The graph's angles move by the fit's share of their information: ``S G d`` with
-        ``S = graph_cov I_f`` (``I_f`` the frame's flow-line information,
-        :func:`~vgraph.factors.gtsam_factors.wind_angle_fit_information`), hence
-        ``S G C_omega G^T S^T``. Where the frame's own factors alone place its angles
-        (``graph_cov = I_f^-1``) that is ``G C_omega G^T``; where chords and the angle walk carry
-        them, less (the full term there made alpha and beta sigmas 1.5-2x their errors:
-        docs/tuning.md, "The default smoother's sigmas on the suite"). ``graph_cov`` None: the
-        full term. Zero for frames without features or covariance.
+        ``S = graph_cov I_f`` (``I_f`` the frame's flow-line information, from the same
+        function), hence ``S G C_omega G^T S^T``. Where the frame's own factors alone place
+        its angles (``graph_cov = I_f^-1``) that is ``G C_omega G^T``; where chords and the
+        angle walk carry them, less (the full term there made alpha and beta sigmas 1.5-2x
+        their errors: docs/tuning.md, "The default smoother's sigmas on the suite").
+        ``graph_cov`` None: the full term. Zero for frames without features or covariance.
         """
         if k not in self.fits:
             return np.zeros((2, 2))
         features, sigma, cov = self.fits[k]
         p, R = self.log.params, self.log.R_body_paper
-        G = gf.wind_angle_rate_sensitivity(*features, R, angles, sigma, p.robust_kernel,
-                                           p.robust_threshold)
+        G, info = gf.wind_angle_rate_sensitivity(*features, R, angles, sigma, p.robust_kernel,
+                                                 p.robust_threshold, return_information=True)
         if graph_cov is not None:
-            G = graph_cov @ gf.wind_angle_fit_information(*features, R, angles, sigma,
-                                                          p.robust_kernel,
-                                                          p.robust_threshold) @ G
+            G = graph_cov @ info @ G
         return G @ cov @ G.T
 
     def angle_covariance(self, k, angles, graph_cov):
