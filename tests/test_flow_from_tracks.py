@@ -109,6 +109,18 @@ def test_central_differences_converge_at_second_order(synthetic_log):
     assert 3.5 < np.median(e2 / e1) < 4.5 and 3.5 < np.median(e4 / e2) < 4.5
 
 
+def test_end_frames_one_sided_differences_converge_at_second_order(synthetic_log):
+    # The log's first and last frames have only one-sided differences: over three frames they
+    # lose a factor ~4 per halving of dt like the central ones (the two-frame difference, the
+    # flow half a frame away, lost only ~2), at about twice the central one's error.
+    log = synthetic_log(n_frames=121, fps=120.0, n_points=100)
+    ends = lambda flows, j, ff: (np.ones(len(ff), bool)  # noqa: E731
+                                 if j in (0, len(flows) - 1) else None)
+    errs = _convergence_errors(log, lambda t: flows_from_tracks(t, log.camera), ends)
+    _, (e1, e2, e4) = _common(errs, 100)
+    assert 3.5 < np.median(e2 / e1) < 4.5 and 3.5 < np.median(e4 / e2) < 4.5
+
+
 def test_fourth_order_differences_converge_at_fourth_order(synthetic_log):
     # As above, with order=4: interior features (two neighbours each side) lose a factor ~16
     # per halving of dt, and are far closer to the truth than the 3-point differences.
@@ -182,12 +194,8 @@ def test_non_uniform_steps_gaps_and_empty_frames():
         t = times[k]
         mu, nu = frames.paper_from_normalised_cv(xn(t), yn(t))
         assert ff.mu[i] == pytest.approx(mu, abs=1e-14) and ff.nu[i] == pytest.approx(nu, abs=1e-14)
-        if 0 < k < 4:  # central: exact derivative of a quadratic
-            exp_x, exp_y = 0.3 - 1.6 * t, 0.2 + 1.0 * t
-        else:  # one-sided: slope of the chord to the only neighbour
-            j = 1 if k == 0 else 3
-            exp_x = (xn(times[j]) - xn(t)) / (times[j] - t)
-            exp_y = (yn(times[j]) - yn(t)) / (times[j] - t)
+        # central, and one-sided over three frames at the ends: exact on a quadratic
+        exp_x, exp_y = 0.3 - 1.6 * t, 0.2 + 1.0 * t
         # mu = -yn, nu = xn
         assert ff.nu_dot[i] == pytest.approx(exp_x, abs=1e-10)
         assert ff.mu_dot[i] == pytest.approx(-exp_y, abs=1e-10)
@@ -196,6 +204,19 @@ def test_non_uniform_steps_gaps_and_empty_frames():
     assert flows[0].nu_dot[0] == pytest.approx(slope_x)
     assert flows[1].nu_dot[0] == pytest.approx(slope_x)
     assert 3 not in flows[3].track_id
+    # Frames of one-sided differences say their noise: the largest of their differences'
+    # weights' norms (frame 0: track 3's two-frame one, sqrt(2) / 0.1, against track 7's
+    # three-frame one over steps 0.1 and 0.15); frames of central differences say nothing.
+    three = np.linalg.norm([-(2 * 0.1 + 0.15) / (0.1 * 0.25), 0.25 / (0.1 * 0.15),
+                            -0.1 / (0.15 * 0.25)])
+    assert flows[0].flow_gain == pytest.approx(max(three, np.sqrt(2.0) / 0.1))
+    assert flows[4].flow_gain == pytest.approx(np.linalg.norm(
+        [(2 * 0.2 + 0.05) / (0.2 * 0.25), -0.25 / (0.2 * 0.05), 0.2 / (0.05 * 0.25)]))
+    # frames 2 and 3 have one central difference, too few: theirs is what they say
+    for k in (2, 3):
+        a, b = times[k] - times[k - 1], times[k + 1] - times[k]
+        assert flows[k].flow_gain == pytest.approx(np.linalg.norm(
+            [b / (a * (a + b)), (b - a) / (a * b), a / (b * (a + b))]))
 
 
 def test_row_order_does_not_matter(synthetic_log, rng):
@@ -234,6 +255,9 @@ def test_one_sided_differences_only_where_central_ones_are_too_few():
     cam = CameraModel.from_fov(100, 80)
     rows = [(k, 0.1 * k, tid, 10.0 + tid + k, 20.0 + k) for k in range(3) for tid in range(6)]
     rows += [(1, 0.1, 99, 50.0, 50.0), (2, 0.2, 99, 51.0, 50.0)]  # one-sided at frames 1 and 2
+    rows += [(1, 0.1, 98, 60.0, 50.0), (2, 0.2, 98, 61.0, 50.0)]
+    rows += [(k, 0.1 * k, 97, 70.0 + k, 50.0) for k in (2, 3)]     # a frame 3 of four tracks
+    rows += [(k, 0.1 * k, tid, 80.0 + tid + k, 50.0) for k in (2, 3) for tid in range(40, 43)]
     rows.sort(key=lambda r: (r[0], r[2]))
     tracks = _tracks(rows)
     by_rule = {rule: flows_from_tracks(tracks, cam, one_sided=rule)
@@ -241,8 +265,14 @@ def test_one_sided_differences_only_where_central_ones_are_too_few():
     # Frame 1 has six central differences: the one-sided track 99 is left out by default.
     assert 99 not in by_rule["fallback"][1].track_id
     assert 99 in by_rule["always"][1].track_id
-    # Frames 0 and 2 have no central difference: their one-sided ones are all there is.
-    assert len(by_rule["fallback"][0]) == 6 and 99 in by_rule["fallback"][2].track_id
+    # Frames 0 and 2 have no central difference: their one-sided ones are all there is, over
+    # three frames (tracks 0-5) where at least five features have them ...
+    assert len(by_rule["fallback"][0]) == 6
+    assert by_rule["fallback"][2].track_id.tolist() == list(range(6))
+    assert by_rule["fallback"][0].flow_gain == pytest.approx(np.sqrt(26.0) / 2 / 0.1)
+    # ... and over two frames where fewer do (frame 3: four tracks seen at frames 2 and 3)
+    assert by_rule["fallback"][3].track_id.tolist() == [40, 41, 42, 97]
+    assert by_rule["fallback"][3].flow_gain == pytest.approx(np.sqrt(2.0) / 0.1)
     assert len(by_rule["never"][0]) == 0 and len(by_rule["never"][1]) == 6
     with pytest.raises(ValueError, match="one_sided must be"):
         flows_from_tracks(tracks, cam, one_sided="sometimes")
@@ -279,7 +309,9 @@ def test_an_observation_far_outside_the_image_is_a_mismatch(synthetic_log, x_px)
     tracks["x_px"][row] = x_px
     bad = [f.finite() for f in flows_from_tracks(tracks, log.camera)]
     for c, b in zip(clean, bad):
-        gone = {tid} if abs(c.frame - frame) <= 1 else set()
+        # the log's end frames' one-sided differences reach two frames in
+        reach = 2 if c.frame in (clean[0].frame, clean[-1].frame) else 1
+        gone = {tid} if abs(c.frame - frame) <= reach else set()
         assert set(c.track_id.tolist()) - set(b.track_id.tolist()) == gone
         assert np.all(np.isfinite(b.mu_dot))
         keep = ~np.isin(c.track_id, list(gone))
@@ -337,7 +369,10 @@ def test_seven_frame_flow_is_exact_on_cubic_tracks_with_uneven_steps():
     for k in (0, 1, 2, len(times) - 3, len(times) - 2, len(times) - 1):
         # no frame with a full window: the 3-point (or one-sided) differences, as window 3
         np.testing.assert_array_equal(f7[k].nu_dot, f3[k].nu_dot)
-        assert f3[k].flow_gain is None
+        # window 3 says the noise of its end frames' one-sided differences only
+        assert (f3[k].flow_gain is None) == (0 < k < len(times) - 1)
+        if f3[k].flow_gain is not None:
+            assert f7[k].flow_gain == f3[k].flow_gain
     # each frame's gain is the norm of its weights (uneven steps: each its own)
     from vgraph.flow import least_squares_weights
     w = least_squares_weights((times[1:8] - times[4])[None, :])
@@ -386,6 +421,11 @@ def test_seven_frame_flow_noise_is_its_gain_times_the_position_noise():
         spread = np.std(np.concatenate([ff.mu_dot, ff.nu_dot]))
         assert spread == pytest.approx(gain * sigma_px / cam.fx, rel=0.06), window
     assert flows[6].flow_gain == pytest.approx(0.7247 * 30 / np.sqrt(2), rel=1e-3)
+    # the end frames' one-sided differences over three frames: (-3, 4, -1) / (2 dt)
+    for ff in (flows[0], flows[-1]):
+        assert ff.flow_gain == pytest.approx(np.sqrt(26.0) / 2 * 30)
+        spread = np.std(np.concatenate([ff.mu_dot, ff.nu_dot]))
+        assert spread == pytest.approx(ff.flow_gain * sigma_px / cam.fx, rel=0.06)
 
 
 def test_seven_frame_flow_converges_at_fourth_order(synthetic_log):

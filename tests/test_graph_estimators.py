@@ -428,3 +428,76 @@ def test_seven_frame_flows_carry_their_noise_into_the_graph():
     for q in ("alpha", "beta"):
         assert np.rad2deg(ev[q]["rms"]) < 0.5, q
     assert all(ev[q]["within_3sigma"] >= 0.9 for q in ("p", "q", "r", "alpha", "beta"))
+
+
+def test_the_logs_end_frames_carry_their_noise_and_no_acceleration_bias():
+    """The first and last frames' flows are one-sided differences over three frames: the
+    prepared log weighs them at their own noise (sqrt(13) = 3.6 times a central frame's), and
+    the smoother's rates there are off by far less than the two-frame difference's
+    acceleration error (``p' dt / 2``, here 1.6 deg/s at both ends: most of the rate error of
+    a 2 s log in a hard roll), within 3 sigma (0.12 and 0.23 deg/s at sigmas of 0.29 and 0.11
+    when written; with the two-frame differences and the walk alone, 1.5 and 2.1 deg/s at
+    0.10 and 0.04)."""
+    from vgraph.datasets.synthetic import make_synthetic_log
+    from vgraph.flow import log_flows
+    from vgraph.results import estimates_to_columns
+
+    def omega(t):   # a hard, smooth roll: p' up to 94 deg/s^2
+        return np.deg2rad([20.0 + 30.0 * np.sin(np.pi * t), 8.0 + 8.0 * np.cos(np.pi * t), -3.0])
+
+    log = make_synthetic_log(n_frames=61, noise_px=0.1, noise="gaussian", seed=2,
+                             omega_body=omega)
+    flows = log_flows(log)
+    prepared = prepare_log(flows, log.camera, GraphParameters())
+    last = len(flows) - 1
+    assert prepared.noise_scale(0) == pytest.approx(np.sqrt(13.0))
+    assert prepared.noise_scale(last) == pytest.approx(np.sqrt(13.0))
+    assert all(prepared.noise_scale(k) == 1.0 for k in range(1, last))
+    est = estimates_to_columns(SmootherEstimator().estimate(flows, log.camera))
+    t = log.truth["t_s"]
+    p = np.asarray(log.truth["p_rad_s"])
+    for k in (0, last):
+        bias_two_frame = abs(np.gradient(p, t)[k]) * (t[1] - t[0]) / 2
+        err = abs(est["p_rad_s"][k] - p[k])
+        assert np.rad2deg(bias_two_frame) > 1.0
+        assert err < bias_two_frame / 5, k
+        assert err < 3 * est["sigma_p_rad_s"][k], k
+
+
+def test_rate_slope_change_jacobians_and_its_sigma_under_the_walk():
+    """The log's-end slope prior: analytic Jacobians equal gtsam's numerical derivatives, its
+    residual is zero on rates linear in time (uneven steps), and its sigma is the spread the
+    rates' random walk gives the residual (a seeded Monte Carlo)."""
+    from types import SimpleNamespace
+
+    import gtsam
+    from gtsam.symbol_shorthand import W
+    from gtsam.utils.numerical_derivative import (numericalDerivative31, numericalDerivative32,
+                                                  numericalDerivative33)
+
+    from vgraph.graph.priors import rate_slope_change
+
+    rng = np.random.default_rng(0)
+    dt = np.array([0.033, 0.030, 0.036])
+    log = SimpleNamespace(dt_s=dt, params=SimpleNamespace(rate_psd=3e-3))
+    factor = rate_slope_change(2, log)
+    w = rng.normal(size=(3, 3))
+
+    def error(a, b, c):
+        v = gtsam.Values()
+        for k, x in enumerate((a, b, c)):
+            v.insert(W(k), x)
+        return factor.unwhitenedError(v)
+
+    values = gtsam.Values()
+    for k in range(3):
+        values.insert(W(k), w[k])
+    H = factor.linearize(values).jacobian()[0] * factor.noiseModel().sigmas()[0]
+    for j, nd in enumerate((numericalDerivative31, numericalDerivative32, numericalDerivative33)):
+        np.testing.assert_allclose(H[:, 3 * j:3 * j + 3], nd(error, *w), rtol=1e-6, atol=1e-8)
+    slope, t = rng.normal(size=3), np.array([0.0, dt[1], dt[1] + dt[2]])
+    np.testing.assert_allclose(error(*(0.1 + np.outer(t, slope))), 0.0, atol=1e-12)
+    steps = rng.normal(size=(4000, 2, 3)) * np.sqrt(3e-3 * dt[1:])[None, :, None]
+    walks = np.concatenate([np.zeros((4000, 1, 3)), np.cumsum(steps, axis=1)], axis=1)
+    r = np.array([error(*x) for x in walks])
+    assert np.std(r) == pytest.approx(factor.noiseModel().sigmas()[0], rel=0.05)

@@ -200,7 +200,8 @@ def frame_truths(flows, table, truth):
         ``frame``, ``t_s``, ``mu``, ``nu``, ``inv_depth`` (true, of the flow's features found
         in the table), ``omega_body``, ``velocity_body``, ``dt_s`` (half the span of the
         neighbouring frames: the central difference's step), ``central`` (False for the first
-        and last frame, whose flow is a one-sided difference).
+        and last frame, whose flow is a one-sided difference), ``flow_gain`` (the flow's,
+        :attr:`vgraph.flow.FrameFlow.flow_gain`).
     """
     key = table["frame"] * (1 << 32) + table["track_id"]
     t = np.array([f.t_s for f in flows])
@@ -224,15 +225,20 @@ def frame_truths(flows, table, truth):
         out.append(SimpleNamespace(frame=f.frame, t_s=f.t_s, mu=table["mu"][j],
                                    nu=table["nu"][j], inv_depth=1.0 / table["depth_m"][j],
                                    omega_body=omega, velocity_body=V, dt_s=dt,
-                                   central=0 < i < len(flows) - 1))
+                                   central=0 < i < len(flows) - 1, flow_gain=f.flow_gain))
     return out
 
 
 def _frame_noise(ft, sigma_px, focal):
-    """``(sigma_flow, sigma_position)`` of a frame: a one-sided difference (first, last
-    frame) has twice the central one's flow noise (its correlation with the position noise,
-    which shares a sample, is left out)."""
+    """``(sigma_flow, sigma_position)`` of a frame: the flow's gain times the position noise
+    where the flow says it (a one-sided difference at the first and last frame: over three
+    frames 3.6 times the central one's noise, over two frames twice), else the central
+    difference's (the one-sided flow's correlation with the position noise, which shares a
+    sample, is left out)."""
     s_flow, s_pos = normalised_noise(sigma_px, focal, ft.dt_s)
+    gain = getattr(ft, "flow_gain", None)
+    if gain is not None:
+        return s_pos * gain, s_pos
     return (s_flow if getattr(ft, "central", True) else 2.0 * s_flow), s_pos
 
 

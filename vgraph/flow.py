@@ -126,6 +126,28 @@ def least_squares_weights(h, degree=3):
     return np.linalg.pinv(V)[:, 1, :] / scale
 
 
+def one_sided_weights(a, b):
+    """Weights of the derivative at the first of three samples (Lagrange interpolation).
+
+    Parameters
+    ----------
+    a, b : array, shape (N,)
+        Signed steps from the first sample to the second and from the second to the third, s
+        (both positive for a forward difference, both negative for a backward one).
+
+    Returns
+    -------
+    w : array, shape (N, 3)
+        ``w[:, 0] x_0 + w[:, 1] x_1 + w[:, 2] x_2`` is the derivative at ``x_0``'s instant,
+        1/s: exact for quadratics, error ``dt^2 / 3`` times the third derivative (twice the
+        central difference's). Uniform steps: ``(-3, 4, -1) / (2 dt)``, whose noise is 3.6
+        times the central difference's and 1.8 times the two-frame difference's.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return np.column_stack([-(2.0 * a + b) / (a * (a + b)), (a + b) / (a * b),
+                            -a / (b * (a + b))])
+
+
 def central_weights(h):
     """Weights of the derivative at the middle of ``M`` samples (Lagrange interpolation).
 
@@ -161,12 +183,17 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
     Pixels are undistorted and normalised with ``camera.normalise`` and mapped to the paper's
     image axes (:func:`vgraph.factors.frames.paper_from_normalised_cv`). A feature seen at the previous
     and the next frame of the log gets the 3-point central difference for non-uniform steps
-    (error O(dt^2)). One seen at only one neighbouring frame has the two-frame one-sided
-    difference, which is the flow half a frame away: its error, angular acceleration times
-    dt/2, reaches several times the flow noise of 0.5 px tracks in a hard roll. So by default
-    (``one_sided="fallback"``) it is used only in frames with fewer than
-    :data:`MIN_CENTRAL_FEATURES` central differences (the log's first and last frames, a
-    tracker restart). One seen at neither neighbour is left out of that frame. An observation
+    (error O(dt^2)). One seen on one side only has a one-sided difference: over three frames
+    of its track where it has them (error O(dt^2), :func:`one_sided_weights`; 3.6 times the
+    central difference's noise), else over two, which is the flow half a frame away: its
+    error, angular acceleration times dt/2, reaches several times the flow noise of 0.5 px
+    tracks in a hard roll (and was most of the rate error of 2-4 s logs of agile flight,
+    docs/tuning.md#the-logs-end-frames). So by default (``one_sided="fallback"``) one-sided
+    differences are used only in frames with fewer than :data:`MIN_CENTRAL_FEATURES` central
+    differences (the log's first and last frames, a tracker restart), and there the
+    two-frame ones only if fewer than that many three-frame ones exist. Such a frame's
+    ``flow_gain`` says its noise (the largest of its differences'). One seen at neither
+    neighbour is left out of that frame. An observation
     more than :data:`OUTSIDE_IMAGE_MARGIN` of the image outside it, or one that jumps off its
     track (:func:`mismatched_observations`), is a mismatch: it and the differences that use it
     are not finite.
@@ -178,7 +205,8 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
         OpenCV convention), as from :func:`vgraph.datasets.flightlog.read_tracks`. Row order is free.
     camera : vgraph.datasets.camera.CameraModel
     one_sided : {"fallback", "always", "never"}
-        When one-sided differences are used (see above).
+        When one-sided differences are used (see above); "always" mixes them with the central
+        ones in every frame, and the frames' ``flow_gain`` stays None (the central one's).
     order : {2, 4}
         4: a feature seen at the two previous and the two next frames gets the 5-point central
         difference instead (error O(dt^4), :func:`central_weights`); others as above. Its flow
@@ -281,6 +309,11 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
         w_next = a / (b * (a + b))
         mu_dot[c] = w_prev * mu_s[c - 1] + w_here * mu_s[c] + w_next * mu_s[c + 1]
         nu_dot[c] = w_prev * nu_s[c - 1] + w_here * nu_s[c] + w_next * nu_s[c + 1]
+    # Each row's flow noise per unit position noise (its weights' norm): a frame of one-sided
+    # differences reports its largest as its flow_gain.
+    row_gain = np.full(n, np.nan)
+    if len(c):
+        row_gain[c] = np.sqrt(w_prev ** 2 + w_here ** 2 + w_next ** 2)
     if accuracy == 4:
         wide = np.zeros(n, dtype=bool)   # two linked neighbours on each side
         wide[2:-2] = central[2:-2] & has_prev[1:-3] & has_next[3:-1]
@@ -290,28 +323,50 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
             w = central_weights(t_s[c[:, None] + offsets] - t_s[c][:, None])
             mu_dot[c] = np.sum(w * mu_s[c[:, None] + offsets], axis=1)
             nu_dot[c] = np.sum(w * nu_s[c[:, None] + offsets], axis=1)
-    gain = None
     if window == 7:
-        wide, gain = _least_squares_flows(fi_s, t_frame, central, has_prev, has_next, mu_s, nu_s,
-                                          mu_dot, nu_dot)
-    back = np.flatnonzero(has_prev & ~has_next)
-    mu_dot[back] = (mu_s[back] - mu_s[back - 1]) / h1[back]
-    nu_dot[back] = (nu_s[back] - nu_s[back - 1]) / h1[back]
-    fwd = np.flatnonzero(has_next & ~has_prev)
-    mu_dot[fwd] = (mu_s[fwd + 1] - mu_s[fwd]) / h2[fwd]
-    nu_dot[fwd] = (nu_s[fwd + 1] - nu_s[fwd]) / h2[fwd]
+        wide, gain_wide, gain = _least_squares_flows(fi_s, t_frame, central, has_prev, has_next,
+                                                     mu_s, nu_s, mu_dot, nu_dot)
+    # One-sided differences, over three frames where the track has them.
+    two = np.zeros(n, dtype=bool)      # a two-frame difference: no second neighbour that side
+    for side, h, has in ((-1, h1, has_prev), (1, h2, has_next)):
+        rows = np.flatnonzero(has & ~(has_next if side < 0 else has_prev))
+        third = has[rows + side]       # the neighbour has its own neighbour beyond it
+        r3, r2 = rows[third], rows[~third]
+        if len(r3):
+            w = one_sided_weights(side * h[r3], side * h[r3 + side])
+            for out, x in ((mu_dot, mu_s), (nu_dot, nu_s)):
+                out[r3] = w[:, 0] * x[r3] + w[:, 1] * x[r3 + side] + w[:, 2] * x[r3 + 2 * side]
+            row_gain[r3] = np.linalg.norm(w, axis=1)
+        for out, x in ((mu_dot, mu_s), (nu_dot, nu_s)):
+            out[r2] = side * (x[r2 + side] - x[r2]) / h[r2]
+        row_gain[r2] = np.sqrt(2.0) / h[r2]
+        two[r2] = True
 
     # Regroup the features that have flow by frame, track order within a frame.
+    n_central = np.bincount(fi_s[central], minlength=len(frames_u))
+    fallback = n_central < MIN_CENTRAL_FEATURES   # frames that need one-sided differences
     if one_sided == "always":
         usable = has_prev | has_next
     elif one_sided == "never":
         usable = central
     else:
-        n_central = np.bincount(fi_s[central], minlength=len(frames_u))
-        usable = central | ((has_prev | has_next) & (n_central[fi_s] < MIN_CENTRAL_FEATURES))
+        usable = central | ((has_prev | has_next) & fallback[fi_s])
+        # a two-frame difference only where the three-frame ones are too few
+        n_three = np.bincount(fi_s[usable & ~central & ~two], minlength=len(frames_u))
+        usable &= ~two | (n_three[fi_s] < MIN_CENTRAL_FEATURES)
+    frame_gain = None
+    if one_sided != "always":
+        frame_gain = np.full(len(frames_u), np.nan)
+        u = np.flatnonzero(usable & fallback[fi_s])
+        np.fmax.at(frame_gain, fi_s[u], row_gain[u])
     if window == 7:
         n_wide = np.bincount(fi_s[wide], minlength=len(frames_u))
         usable &= wide | (n_wide[fi_s] < MIN_CENTRAL_FEATURES)
+        # frames of too few wide rows: their 3-point differences' noise (a fallback frame's
+        # largest), else the frame's central one
+        three = np.where(np.isfinite(frame_gain), frame_gain, gain) if frame_gain is not None \
+            else gain
+        frame_gain = np.where(n_wide >= MIN_CENTRAL_FEATURES, gain_wide, three)
     keep = np.flatnonzero(usable)
     keep = keep[np.argsort(fi_s[keep], kind="stable")]  # stable: tracks stay sorted
     bounds = np.searchsorted(fi_s[keep], np.arange(len(frames_u) + 1))
@@ -320,8 +375,8 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
         s = keep[bounds[k]:bounds[k + 1]]
         out.append(FrameFlow(frame=int(f), t_s=float(t_frame[k]), track_id=tid_s[s],
                              mu=mu_s[s], nu=nu_s[s], mu_dot=mu_dot[s], nu_dot=nu_dot[s],
-                             flow_gain=gain[k] if gain is not None and np.isfinite(gain[k])
-                             else None))
+                             flow_gain=frame_gain[k] if frame_gain is not None
+                             and np.isfinite(frame_gain[k]) else None))
     return out
 
 
@@ -330,9 +385,10 @@ def _least_squares_flows(fi_s, t_frame, central, has_prev, has_next, mu_s, nu_s,
     """:func:`flows_from_tracks`' 7-frame slopes, written into ``mu_dot``, ``nu_dot`` where a
     row (sorted by track, then frame) has ``half`` linked neighbours either side.
 
-    Returns ``(wide, gain)``: those rows (bool, (n,)), and per frame the flow noise per unit
-    position noise of the flows it keeps (1/s, (n_frames,)): the weights' norm, or, in a
-    frame with too few wide rows, the 3-point difference's (one-sided at the log's ends).
+    Returns ``(wide, gain, three)``: those rows (bool, (n,)), and per frame the flow noise per
+    unit position noise (1/s, (n_frames,)) of its 7-frame slopes (the weights' norm) and of
+    its 3-point central differences (NaN at the log's ends), for a frame with too few wide
+    rows.
     """
     n, n_frames = len(fi_s), len(t_frame)
     wide = central.copy()
@@ -357,12 +413,10 @@ def _least_squares_flows(fi_s, t_frame, central, has_prev, has_next, mu_s, nu_s,
         nu_dot[c] = np.sum(wc * nu_s[c[:, None] + offsets], axis=1)
     gain = np.sqrt(np.sum(w * w, axis=1))
     three = np.full(n_frames, np.nan)
-    if n_frames > 1:
+    if n_frames > 2:
         a, b = np.diff(t_frame)[:-1], np.diff(t_frame)[1:]       # to the previous, next frame
         three[1:-1] = np.linalg.norm(central_weights(np.column_stack([-a, 0.0 * a, b])), axis=1)
-        three[0] = np.sqrt(2.0) / (t_frame[1] - t_frame[0])      # one-sided
-        three[-1] = np.sqrt(2.0) / (t_frame[-1] - t_frame[-2])
-    return wide, np.where(n_wide >= MIN_CENTRAL_FEATURES, gain, three)
+    return wide, gain, three
 
 
 def mismatched_observations(track_id, frame_index, px):

@@ -312,8 +312,8 @@ class GraphEstimator:
         for k in range(K) if reported is None else reported:
             est = run.report(k, rates[k][0], rates[k][2], rates[k][1], sigma)
             # stage two's chords may carry a direction the frame's own flow rejects: say so
-            off = offline_disagreement(log.frames[k], sigma, log.params, rates[k][0],
-                                       rates[k][1], (est.alpha, est.beta))
+            off = offline_disagreement(log.frames[k], sigma * log.noise_scale(k), log.params,
+                                       rates[k][0], rates[k][1], (est.alpha, est.beta))
             out.append(est if off is None else widened(est, off))
         return out
 
@@ -417,7 +417,8 @@ class FixedLagEstimator(GraphEstimator):
             est = run.report(k, omega, rate_cov, t_cam, sigma)
             # the window may carry a valley its frames no longer support: say how far off,
             # for as long as the contradicting frame is inside the window
-            off = frame_disagreement(log.frames[k], sigma, log.params, omega, t_cam)
+            off = frame_disagreement(log.frames[k], sigma * log.noise_scale(k), log.params,
+                                     omega, t_cam)
             if off is not None:
                 recent.append((log.frames[k].t_s, off))
             recent = [(t, d) for t, d in recent if log.frames[k].t_s - t < self.lag_s]

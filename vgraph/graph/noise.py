@@ -20,6 +20,17 @@ def pixels_per_flow(focal_px, dt_s, flow_gain=None):
     return focal_px * np.sqrt(2.0) * dt_s if flow_gain is None else focal_px / flow_gain
 
 
+def frame_noise_scale(frame_gain, log_gain, dt_s):
+    """A frame's flow noise per unit of its log's: ``frame_gain / log_gain`` (1/s each,
+    :attr:`vgraph.flow.FrameFlow.flow_gain`; None: the 3-point central difference's,
+    ``1 / (sqrt(2) dt_s)``). Exactly 1 where the two are the same."""
+    if frame_gain == log_gain:
+        return 1.0
+    central = 1.0 / (np.sqrt(2.0) * dt_s)
+    return ((central if frame_gain is None else frame_gain)
+            / (central if log_gain is None else log_gain))
+
+
 def robust_sigma(residuals, dof):
     """Gaussian-equivalent sigma of residuals, ``1.4826 median |e|`` (unmoved by a few outlier
     tracks), inflated by ``sqrt(N / dof)`` for the fitted unknowns.
@@ -34,7 +45,7 @@ def robust_sigma(residuals, dof):
     return 1.4826 * float(np.median(np.abs(e))) * np.sqrt(len(e) / max(dof, 1.0))
 
 
-def estimated_flow_noise(frames, px_per_flow, params):
+def estimated_flow_noise(frames, px_per_flow, params, scales=None):
     """Flow noise (1/s) from the data: the robust spread of the whitened Eq. 38 residuals at the
     per-frame J3 solutions of up to :data:`NOISE_SAMPLE_FRAMES` frames spread over ``frames``.
 
@@ -49,36 +60,40 @@ def estimated_flow_noise(frames, px_per_flow, params):
     px_per_flow : float
         Pixels of track noise per unit (1/s) of flow noise (:func:`pixels_per_flow`).
     params : GraphParameters
+    scales : sequence of float, optional
+        Per frame, its flow noise per unit of the log's (:func:`frame_noise_scale`; default
+        1): its residuals are divided by it.
 
     Returns
     -------
     float
         Flow noise, 1/s.
     """
-    usable = [f for f in frames if f.ok and len(f.flow) > 10]
+    scales = [1.0] * len(frames) if scales is None else list(scales)
+    usable = [(f, s) for f, s in zip(frames, scales) if f.ok and len(f.flow) > 10]
     pick = np.unique(np.linspace(0, len(usable) - 1, min(NOISE_SAMPLE_FRAMES, len(usable)))
                      .round().astype(int)) if usable else []
     residuals, solved, dof = [], [], 0.0
     for i in pick:
-        frame = usable[i]
+        frame, scale = usable[i]
         guess = frame.j3_guess
         if guess is None:
             continue
         f, R = frame.flow, frame.R_body_paper
         e = foe_residual(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ guess[0], guess[1], whiten=True)
-        residuals.append(e)
-        solved.append((frame, guess))
+        residuals.append(e if scale == 1.0 else e / scale)
+        solved.append((frame, guess, scale))
         dof += len(e) - 5.0
     if not residuals:
         return FALLBACK_PIXEL_NOISE_PX / px_per_flow
     floor = MIN_PIXEL_NOISE_PX / px_per_flow
     sigma = max(robust_sigma(residuals, dof), floor)
     residuals = []
-    for (frame, guess) in solved:
-        omega, t = refined_guess(frame, sigma, params, *guess)
+    for (frame, guess, scale) in solved:
+        omega, t = refined_guess(frame, sigma * scale, params, *guess)
         f, R = frame.flow, frame.R_body_paper
-        residuals.append(foe_residual(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega, t,
-                                      whiten=True))
+        e = foe_residual(f.mu, f.nu, f.mu_dot, f.nu_dot, R.T @ omega, t, whiten=True)
+        residuals.append(e if scale == 1.0 else e / scale)
     return max(robust_sigma(residuals, dof), floor)
 
 
@@ -116,4 +131,5 @@ class CausalFlowNoise:
         t = np.array([f.t_s for f in log.frames[:k + 1]])
         dt = float(np.median(np.diff(t))) if k > 0 else float(log.dt_s[0])
         return estimated_flow_noise(log.frames[:k + 1],
-                                    pixels_per_flow(log.focal_px, dt, log.flow_gain), log.params)
+                                    pixels_per_flow(log.focal_px, dt, log.flow_gain), log.params,
+                                    scales=[log.noise_scale(j) for j in range(k + 1)])

@@ -9,7 +9,7 @@ from vgraph.feature_selection import select_features
 from vgraph.flow import FrameFlow
 
 from .initial import solve_frame
-from .noise import estimated_flow_noise, pixels_per_flow
+from .noise import estimated_flow_noise, frame_noise_scale, pixels_per_flow
 from .parameters import (CAUSAL_RATE_WALK_HUBER, DEFAULT_CHORD_LAG_S, DEFAULT_VALLEY_SEARCH_DEG, FALLBACK_PIXEL_NOISE_PX,
                          GraphParameters)
 
@@ -95,6 +95,10 @@ class PreparedLog:
     left_out_mask : list of (array of bool or None)
         Per frame, which of ``flows[k]``'s features come from tracks the screening left out
         (:mod:`vgraph.graph.screening`); None where none (every frame before it).
+    ends : (bool, bool)
+        Whether the first and the last frame are the recording's ends, where the rates' walk
+        gives way to a slope prior (:func:`vgraph.graph.priors.rate_slope_change`): not a
+        chunk's inner ends (:func:`vgraph.graph.chunked.sub_log`), nor a causal run's.
     """
 
     frames: list
@@ -109,6 +113,7 @@ class PreparedLog:
     left_out_mask: list = field(default_factory=list)
     rate_walk_huber: float = np.inf
     flow_gain: float = None
+    ends: tuple = (True, True)
 
     def wind_flow_noise(self, sigma_flow):
         """The flow noise stage two weighs its flow-line factors with, 1/s, for flow noise
@@ -119,6 +124,19 @@ class PreparedLog:
         if self.flow_gain is None:
             return sigma_flow
         return self.position_noise(sigma_flow) / (np.sqrt(2.0) * self.dt_s[0])
+
+    def noise_scale(self, k):
+        """Frame ``k``'s flow noise per unit of the log's (``sigma_flow``): the gain of its
+        flows over the log's (:attr:`vgraph.flow.FrameFlow.flow_gain`; None is the 3-point
+        central difference's at ``dt_s[0]``). 1 for a frame of central differences; about 3.6
+        at the log's ends, whose one-sided differences span three frames."""
+        return frame_noise_scale(self.frames[k].flow.flow_gain, self.flow_gain, self.dt_s[0])
+
+    def wind_noise_scale(self, k):
+        """As :meth:`noise_scale` for stage two, which weighs every frame at the 3-point
+        difference's noise (:meth:`wind_flow_noise`): only frames noisier than that scale."""
+        gain = self.frames[k].flow.flow_gain
+        return 1.0 if gain is None else max(1.0, frame_noise_scale(gain, None, self.dt_s[0]))
 
     def position_noise(self, sigma_flow):
         """Track position noise (rad: pixel noise / focal length) of flow noise ``sigma_flow``
@@ -182,15 +200,18 @@ def prepare_log(flows, camera, params, causal=False):
     R = camera.R_body_paper
     flows = tuple(flow.finite() for flow in flows)
     frames = [prepare_frame(k, flow, params, R) for k, flow in enumerate(flows)]
+    # the log's gain is most frames': window 3 gives one only to frames of one-sided differences
     gains = [f.flow_gain for f in flows if f.flow_gain is not None]
-    flow_gain = float(np.median(gains)) if gains else None
+    flow_gain = float(np.median(gains)) if 2 * len(gains) > len(flows) else None
     px_per_flow = pixels_per_flow(focal, dt_nominal, flow_gain)
     if params.pixel_noise_px is None and causal:
-        # The first frame alone would not do: its flow is a one-sided difference, twice as
-        # noisy (docs/tuning.md#graphparameterspixel_noise_px).
+        # The first frame alone would not do: its flow is a one-sided difference, 3.6 times
+        # as noisy (docs/tuning.md#graphparameterspixel_noise_px).
         sigma_flow = FALLBACK_PIXEL_NOISE_PX / px_per_flow
     elif params.pixel_noise_px is None:
-        sigma_flow = estimated_flow_noise(frames, px_per_flow, params)
+        sigma_flow = estimated_flow_noise(frames, px_per_flow, params,
+                                          scales=[frame_noise_scale(f.flow.flow_gain, flow_gain,
+                                                                    dt_nominal) for f in frames])
     else:
         sigma_flow = params.pixel_noise_px / px_per_flow
     search = params.valley_search_deg
@@ -203,7 +224,8 @@ def prepare_log(flows, camera, params, causal=False):
     if walk is None:
         walk = CAUSAL_RATE_WALK_HUBER if causal else np.inf
     return PreparedLog(frames, R, dt, focal, sigma_flow, float(search), params,
-                       float(chord), flows, [None] * len(frames), float(walk), flow_gain)
+                       float(chord), flows, [None] * len(frames), float(walk), flow_gain,
+                       (not causal, not causal))
 
 
 def prepare_frame(k, flow, params, R_body_paper):

@@ -3,7 +3,14 @@
 A walk's step between frames ``dt`` apart has ``sigma = sqrt(psd * dt)``: ``rate_psd`` for the
 rates ``W``, ``direction_psd`` for stage one's directions ``T``, ``wind_angle_psd`` for the
 angles ``A``. A chain's first key has a weak prior instead.
+
+At a log's ends the rates' walk alone would pull the end frame to its neighbour's rates, off
+by the angular acceleration times ``dt`` where the end frame's own flow (a one-sided
+difference, 3.6 times a central frame's noise) weighs little; there a second-difference prior
+(:func:`rate_slope_change`) carries the neighbours' trend to it instead.
 """
+from functools import partial
+
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import A, T, W
@@ -16,15 +23,47 @@ def chain_start(key, x0, sigma):
     return gtsam.PriorFactorVector(key, x0, gtsam.noiseModel.Isotropic.Sigma(len(x0), sigma))
 
 
-def rate_walk(k, log):
+#: At a log's end steps the rates' walk is this many times looser (its sigma): the slope
+#: prior (:func:`rate_slope_change`) ties the end frame instead, and an incremental solver
+#: still has every rate key determined before the next frame arrives.
+END_WALK_LOOSENING = 10.0
+
+
+def rate_walk(k, log, loose=False):
     """``W(k) - W(k-1) ~ N(0, rate_psd dt_k)``, rad/s; with a finite ``log.rate_walk_huber``
-    a Huber kernel at that many sigmas, so that a manoeuvre's steps outweigh the walk less."""
+    a Huber kernel at that many sigmas, so that a manoeuvre's steps outweigh the walk less;
+    ``loose``: the sigma times :data:`END_WALK_LOOSENING` (a log's end step)."""
     sigma = np.sqrt(log.params.rate_psd * log.dt_s[k])
+    if loose:
+        sigma *= END_WALK_LOOSENING
     noise = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
     if np.isfinite(log.rate_walk_huber):
         noise = gtsam.noiseModel.Robust.Create(
             gtsam.noiseModel.mEstimator.Huber.Create(log.rate_walk_huber), noise)
     return gtsam.BetweenFactorVector(W(k - 1), W(k), np.zeros(3), noise)
+
+
+def _slope_change_error(dt_a, dt_b, this, values, H):
+    """Residual of :func:`rate_slope_change` (3,), rad/s^2."""
+    ka, kb, kc = this.keys()
+    wa, wb, wc = (values.atVector(key) for key in (ka, kb, kc))
+    if H is not None:
+        H[0] = np.eye(3) / dt_a
+        H[1] = -np.eye(3) * (1.0 / dt_a + 1.0 / dt_b)
+        H[2] = np.eye(3) / dt_b
+    return (wc - wb) / dt_b - (wb - wa) / dt_a
+
+
+def rate_slope_change(k, log):
+    """``(W(k) - W(k-1)) / dt_k - (W(k-1) - W(k-2)) / dt_{k-1}`` ~ ``N(0, rate_psd (1 / dt_k +
+    1 / dt_{k-1}))``, rad/s^2: the change of the rates' slope over three frames, which the walk
+    gives that variance. At a log's end it extrapolates the neighbours' trend to the end frame
+    (error ``dt^2`` times the rates' second derivative) where the walk holds it at its
+    neighbour's rates (error ``dt`` times the first)."""
+    dt_a, dt_b = float(log.dt_s[k - 1]), float(log.dt_s[k])
+    sigma = np.sqrt(log.params.rate_psd * (1.0 / dt_a + 1.0 / dt_b))
+    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(3, sigma),
+                              [W(k - 2), W(k - 1), W(k)], partial(_slope_change_error, dt_a, dt_b))
 
 
 def angle_walk(k, log):

@@ -17,7 +17,7 @@ from vgraph.factors import track_factors as tf
 
 from .attitude import attitude_step, gauge_prior, next_attitude
 from .initial import initial_guess, nominal_direction, search_valleys_from_j3
-from .priors import chain_start, direction_walk, rate_walk
+from .priors import chain_start, direction_walk, rate_slope_change, rate_walk
 
 
 def rates_factors(frame, params, sigma_flow, t_ref, stacked=None):
@@ -99,6 +99,7 @@ class RateStage:
         """
         log, frame = self.log, self.log.frames[k]
         p = log.params
+        sigma_flow = sigma_flow * log.noise_scale(k)   # the log's ends: one-sided differences
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         warm = None if self.warm is None or self.warm[k][1] is None else self.warm[k]
         if self._keeps_warm(k):
@@ -107,8 +108,11 @@ class RateStage:
             omega0, t0 = self._guess(frame, sigma_flow, warm)
         values.insert(W(k), omega0)
         keys = [W(k)]
+        first, last = log.ends[0] and k == 1, log.ends[1] and k == len(log.frames) - 1
         self._add(graph, chain_start(W(k), omega0, p.initial_rate_sigma) if k == 0
-                  else rate_walk(k, log))
+                  else rate_walk(k, log, loose=(first or last) and len(log.frames) >= 3))
+        if (log.ends[0] and k == 2) or (last and k >= 2):
+            self._add(graph, rate_slope_change(k, log))
         if frame.ok:
             values.insert(T(k), gtsam.Unit3(t0))
             keys.append(T(k))
@@ -130,7 +134,10 @@ class RateStage:
         batch solve, before the first :meth:`frame` (an incremental one may change the flow
         noise or the frames as it goes)."""
         frames = [f for f in self.log.frames if not self._keeps_warm(f.k)]
-        search_valleys_from_j3(self.log, frames, sigma_flow)
+        scales = {f.k: self.log.noise_scale(f.k) for f in frames}
+        for scale in sorted(set(scales.values())):   # each frame at its own flow noise
+            search_valleys_from_j3(self.log, [f for f in frames if scales[f.k] == scale],
+                                   sigma_flow * scale)
 
     def _keeps_warm(self, k):
         """Frame ``k`` starts from its warm start as it is (kept, with features and a warm

@@ -170,7 +170,7 @@ def inconsistent_tracks(log, rates, chords=()):
     """
     flow_ledger, chord_ledger = TrackLedger(), TrackLedger()
     frames = [(flow.track_id, whitened_residuals(flow, log.R_body_paper, omega, t_cam,
-                                                 log.sigma_flow))
+                                                 log.sigma_flow * log.noise_scale(k)))
               for k, (flow, (omega, t_cam, _)) in enumerate(zip(log.flows, rates))
               # the log's end frames have one-sided differences, off by dt / 2 times the
               # image acceleration: a model error, not the track's
@@ -268,7 +268,7 @@ def contamination_shift(log, k, omega_body, t_cam, sigma_flow):
     flow = log.flows[k]
     pool = len(flow) - int(mask.sum())
     weight = len(frame.flow) / pool if pool > 0 else 1.0
-    args = (log.R_body_paper, sigma_flow, log.params, omega_body, t_cam)
+    args = (log.R_body_paper, sigma_flow * log.noise_scale(k), log.params, omega_body, t_cam)
     H_kept, g_kept = frame_normal_equations(frame.flow, *args)
     H_out, g_out = frame_normal_equations(flow.subset(mask), *args)
     step_kept = np.linalg.lstsq(H_kept, -g_kept, rcond=None)[0]
@@ -359,7 +359,7 @@ class CausalScreening:
         if t_cam is None or not len(flow) or k == 0:  # frame 0: one-sided differences
             return
         self.flow_ledger.add(flow.track_id, whitened_residuals(
-            flow, self.log.R_body_paper, omega_body, t_cam, sigma_flow))
+            flow, self.log.R_body_paper, omega_body, t_cam, sigma_flow * self.log.noise_scale(k)))
         for chord in chords:
             if chord is not None:
                 self.chord_ledger.add_chord(chord, self.log.flows)

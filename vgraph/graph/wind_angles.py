@@ -127,6 +127,7 @@ class WindAngleStage:
         prior-only frame: :attr:`previous`).
         """
         log, frame = self.log, self.log.frames[k]
+        sigma_flow = sigma_flow * log.wind_noise_scale(k)
         if tracks is not None and frame.ok:
             frame = replace(frame, flow=frame.flow.subset(tracks(frame.flow.track_id)))
         p, R = log.params, log.R_body_paper
