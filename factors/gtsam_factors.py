@@ -116,24 +116,49 @@ def _rates_foe_residual(meas, R_body_paper, whiten, omega_body, unit, want_h):
     return e, H[0] @ R_body_paper.T, H[1] @ Hd
 
 
-def _rates_foe_error(meas, R_body_paper, whiten, this, values, H):
-    omega = values.atVector(this.keys()[0])
-    unit = values.atUnit3(this.keys()[1])
+def _stencil_rates(values, keys, coefficients):
+    """``sum_i c_i omega_i`` of the rate keys ``keys`` (``coefficients`` None: the one key's)."""
+    if coefficients is None:
+        return values.atVector(keys[0])
+    return sum(c * values.atVector(key) for c, key in zip(coefficients, keys))
+
+
+def _rate_keys(key_rates, rate_coefficients):
+    """``(rate keys (list), coefficients (array) or None)``, checked."""
+    if rate_coefficients is None:
+        return [int(key_rates)], None
+    keys = [int(k) for k in key_rates]
+    c = np.asarray(rate_coefficients, dtype=float)
+    if c.shape != (len(keys),) or not np.all(np.isfinite(c)) or len(set(keys)) != len(keys):
+        raise ValueError("rate_coefficients need one finite coefficient per distinct rate key")
+    return keys, c
+
+
+def _rates_foe_error(meas, R_body_paper, whiten, coefficients, this, values, H):
+    keys = this.keys()
+    omega = _stencil_rates(values, keys, coefficients)
+    unit = values.atUnit3(keys[-1])
     e, J_w, J_t = _rates_foe_residual(meas, R_body_paper, whiten, omega, unit, H is not None)
     if H is not None:
-        H[0] = np.asfortranarray(J_w.reshape(1, 3))
-        H[1] = np.asfortranarray(J_t.reshape(1, 2))
+        J_w = J_w.reshape(1, 3)
+        if coefficients is None:
+            H[0] = np.asfortranarray(J_w)
+        else:
+            for i, c in enumerate(coefficients):
+                H[i] = np.asfortranarray(c * J_w)
+        H[len(keys) - 1] = np.asfortranarray(J_t.reshape(1, 2))
     return e.reshape(1)
 
 
 def rates_foe_factor(key_rates, key_direction, mu, nu, mu_dot, nu_dot, R_body_paper, noise,
-                     whiten=True):
+                     whiten=True, rate_coefficients=None):
     """One feature's Eq. 38 factor over body rates and translation direction.
 
     Parameters
     ----------
-    key_rates : int
-        ``Vector3`` key: body rates (p, q, r), body axes, rad/s.
+    key_rates : int or sequence of int
+        ``Vector3`` key: body rates (p, q, r), body axes, rad/s; with ``rate_coefficients``, the
+        rate keys of the frames the flow's difference spans.
     key_direction : int
         ``Unit3`` key: translation direction, the paper's camera axes.
     mu, nu, mu_dot, nu_dot : float
@@ -144,15 +169,21 @@ def rates_foe_factor(key_rates, key_direction, mu, nu, mu_dot, nu_dot, R_body_pa
         One-dimensional noise model (see :func:`noise_model`).
     whiten : bool
         Whitened residual (1/s) or raw Eq. 38.
+    rate_coefficients : array, shape (M,), optional
+        The residual is evaluated at the rates ``sum_i c_i omega(key_rates[i])``, what the
+        flow's difference measures (:func:`vgraph.factors.stencils.stencil_rate_coefficients`);
+        its Jacobian on each rate key ``c_i dE/domega``. None: at ``key_rates`` alone.
 
     Returns
     -------
     gtsam.CustomFactor
+        Over the rate key(s), then ``key_direction``.
     """
     meas = tuple(np.array([float(x)]) for x in (mu, nu, mu_dot, nu_dot))
     R = _check_rotation(R_body_paper)
-    return gtsam.CustomFactor(noise, [key_rates, key_direction],
-                              partial(_rates_foe_error, meas, R, bool(whiten)))
+    keys, c = _rate_keys(key_rates, rate_coefficients)
+    return gtsam.CustomFactor(noise, keys + [key_direction],
+                              partial(_rates_foe_error, meas, R, bool(whiten), c))
 
 
 def robust_loss(r, kernel, k):
@@ -232,20 +263,23 @@ def _frame_factor(keys, residual_fn, arrays, R_body_paper, whiten, sigma, kernel
                               partial(_frame_error, fn, sig, kernel, float(k)))
 
 
-def _rates_foe_frame_residual(meas, R_body_paper, whiten, values, keys, want_h):
-    omega = values.atVector(keys[0])
-    unit = values.atUnit3(keys[1])
+def _rates_foe_frame_residual(meas, R_body_paper, whiten, values, keys, want_h,
+                              coefficients=None):
+    omega = _stencil_rates(values, keys, coefficients)
+    unit = values.atUnit3(keys[-1])
     e, J_w, J_t = _rates_foe_residual(meas, R_body_paper, whiten, omega, unit, want_h)
-    return e, (J_w, J_t)
+    if coefficients is None or not want_h:
+        return e, (J_w, J_t)
+    return e, tuple(c * J_w for c in coefficients) + (J_t,)
 
 
 def rates_foe_frame_factor(key_rates, key_direction, mu, nu, mu_dot, nu_dot, R_body_paper, sigma,
-                           kernel=None, k=1.345, whiten=True):
+                           kernel=None, k=1.345, whiten=True, rate_coefficients=None):
     """All of a frame's Eq. 38 residuals in one factor, robust kernel applied per feature.
 
     Parameters
     ----------
-    key_rates, key_direction : int
+    key_rates, key_direction : int (key_rates: or sequence of int)
         As :func:`rates_foe_factor`.
     mu, nu, mu_dot, nu_dot : array, shape (N,)
         Feature positions and measured flow (1/s), paper image axes.
@@ -256,6 +290,8 @@ def rates_foe_frame_factor(key_rates, key_direction, mu, nu, mu_dot, nu_dot, R_b
     k : float
         Kernel threshold, in sigmas.
     whiten : bool
+    rate_coefficients : array, shape (M,), optional
+        As :func:`rates_foe_factor`.
 
     Returns
     -------
@@ -264,8 +300,15 @@ def rates_foe_frame_factor(key_rates, key_direction, mu, nu, mu_dot, nu_dot, R_b
         constant row; it linearises exactly as N per-feature factors with
         ``Robust(kernel, Isotropic(sigma_i))`` and its error is theirs, ``sum rho(e_i/sigma_i)``.
     """
-    return _frame_factor([key_rates, key_direction], _rates_foe_frame_residual,
+    keys, c = _rate_keys(key_rates, rate_coefficients)
+    return _frame_factor(keys + [key_direction], partial(_stencil_residual, c),
                          (mu, nu, mu_dot, nu_dot), R_body_paper, whiten, sigma, kernel, k)
+
+
+def _stencil_residual(coefficients, meas, R_body_paper, whiten, values, keys, want_h):
+    """:func:`_rates_foe_frame_residual` with the rate coefficients bound first."""
+    return _rates_foe_frame_residual(meas, R_body_paper, whiten, values, keys, want_h,
+                                     coefficients)
 
 
 # --------------------------------------------------------------------------- stage two: wind angles
@@ -479,7 +522,7 @@ def direction_between_factor(key1, key2, sigma):
 class StackedRatesFoe:
     """Many frames' :func:`rates_foe_frame_factor` s, evaluated together in one numpy pass.
 
-    Each frame's factor is an ordinary ``CustomFactor`` over its own two keys, with the same
+    Each frame's factor is an ordinary ``CustomFactor`` over its own keys, with the same
     residual rows, Jacobians and error as :func:`rates_foe_frame_factor` gives it. Its callback
     looks up the frame's rows in a cache: when the frame's values differ from the cached ones,
     the rows of *every* frame are computed again in one vectorised pass over all their
@@ -506,33 +549,37 @@ class StackedRatesFoe:
         self.R = _check_rotation(R_body_paper)
         robust_weights(np.zeros(1), kernel, k)  # validates the kernel name early
         self.kernel, self.k, self.whiten = kernel, float(k), bool(whiten)
-        self._frames = []  # (key_rates, key_direction, meas, sigma)
+        self._frames = []  # (rate keys, coefficients or None, key_direction, meas, sigma)
         self._stacked = None  # the features of every frame, concatenated (built on first use)
         self._state = None  # per frame: the bytes of the (omega, t) the cached rows are at
         self._rows = None  # cached residual rows, Jacobians and the loss row, per frame
 
-    def factor(self, key_rates, key_direction, mu, nu, mu_dot, nu_dot, sigma):
+    def factor(self, key_rates, key_direction, mu, nu, mu_dot, nu_dot, sigma,
+               rate_coefficients=None):
         """One frame's factor (arguments as :func:`rates_foe_frame_factor`); a ``CustomFactor``
-        with an (N+1)-dimensional unit noise model."""
+        over the rate key(s) and ``key_direction``, with an (N+1)-dimensional unit noise
+        model."""
         meas = tuple(_feature_arrays(mu, nu, mu_dot, nu_dot))
         n = meas[0].size
         sig = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
         if not np.all(np.isfinite(sig) & (sig > 0)):
             raise ValueError("sigma must be positive and finite")
+        keys, c = _rate_keys(key_rates, rate_coefficients)
         index = len(self._frames)
-        self._frames.append((key_rates, key_direction, meas, sig))
+        self._frames.append((keys, c, key_direction, meas, sig))
         self._stacked = self._state = self._rows = None
-        return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(n + 1), [key_rates, key_direction],
+        return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(n + 1), keys + [key_direction],
                                   partial(self._error, index))
 
     def _build(self):
-        self._stacked = stacked_features([f[2] for f in self._frames],
-                                         [f[3] for f in self._frames])
+        self._stacked = stacked_features([f[3] for f in self._frames],
+                                         [f[4] for f in self._frames])
 
     def _error(self, index, this, values, H):
-        key_w, key_t = self._frames[index][0], self._frames[index][1]
+        keys_w, c, key_t = self._frames[index][:3]
         # the frame's values, bytes for bytes (cheaper than comparing arrays)
-        state = values.atVector(key_w).tobytes() + values.atUnit3(key_t).point3().tobytes()
+        state = (b"".join(values.atVector(key).tobytes() for key in keys_w)
+                 + values.atUnit3(key_t).point3().tobytes())
         if self._state is None or self._state[index] != state:
             if not self._compute_all(values):
                 return self._alone(index, values, H)
@@ -540,15 +587,20 @@ class StackedRatesFoe:
         a = self._stacked["starts"][index]
         b = a + self._stacked["counts"][index] + 1
         if H is not None:
-            H[0] = J_w[a:b]  # GTSAM copies each into a column-major matrix
-            H[1] = J_t[a:b]
+            if c is None:
+                H[0] = J_w[a:b]  # GTSAM copies each into a column-major matrix
+            else:
+                for i, ci in enumerate(c):
+                    H[i] = ci * J_w[a:b]
+            H[len(keys_w)] = J_t[a:b]
         return e[a:b].copy()
 
     def _alone(self, index, values, H):
         """Frame ``index`` computed by itself (its keys' values, not the stacked pass)."""
-        key_w, key_t, meas, sig = self._frames[index]
-        fn = partial(_rates_foe_frame_residual, meas, self.R, self.whiten)
-        return _frame_error(fn, sig, self.kernel, self.k, _Keys((key_w, key_t)), values, H)
+        keys_w, c, key_t, meas, sig = self._frames[index]
+        fn = partial(_rates_foe_frame_residual, meas, self.R, self.whiten, coefficients=c)
+        return _frame_error(fn, sig, self.kernel, self.k, _Keys(list(keys_w) + [key_t]), values,
+                            H)
 
     def cost(self, values):
         """The frames' factors' summed error at ``values``, as ``graph.error`` sums it (to
@@ -568,12 +620,15 @@ class StackedRatesFoe:
         K = len(self._frames)
         state = np.empty((K, 6))
         basis = np.empty((K, 3, 2))
+        raw = []  # per frame, the bytes of its keys' values (the cache's test)
         try:
-            for m, (key_w, key_t, _, _) in enumerate(self._frames):
-                state[m, :3] = values.atVector(key_w)
+            for m, (keys_w, c, key_t, _, _) in enumerate(self._frames):
+                omegas = [values.atVector(key) for key in keys_w]
+                state[m, :3] = omegas[0] if c is None else sum(ci * w for ci, w in zip(c, omegas))
                 Hd = np.zeros((3, 2), order="F")
                 state[m, 3:] = values.atUnit3(key_t).point3(Hd)
                 basis[m] = Hd
+                raw.append(b"".join(w.tobytes() for w in omegas) + state[m, 3:].tobytes())
         except RuntimeError:  # a key not in these values (a solver holding a subset)
             return False
         s_ = self._stacked
@@ -587,7 +642,7 @@ class StackedRatesFoe:
         rows, row_w, row_t = stacked_rows(s_, self.R, self.whiten, self.kernel, self.k, w, t, B,
                                           True)
         self._rows = (rows, row_w, row_t)
-        self._state = [row[:3].tobytes() + row[3:].tobytes() for row in state]
+        self._state = raw
         return True
 
 

@@ -29,6 +29,13 @@ class FrameFlow:
         Flow noise per unit position noise of these velocities, 1/s: the norm of the
         difference's weights (:func:`flows_from_tracks`). None: the 3-point central
         difference's, ``1 / (sqrt(2) dt)`` at the log's frame interval.
+    stencil_offsets : tuple of int or None
+        The difference every feature of the frame shares: the frames (offsets from this one in
+        the flows' list) whose positions it takes, e.g. ``(-1, 0, 1)``; None where the flow is
+        the instantaneous one or its features' stencils differ (the graph then models the
+        rates at ``t_s`` alone).
+    stencil_weights : tuple of float or None
+        The weights on those frames' positions, 1/s (:mod:`vgraph.factors.stencils`).
     """
 
     frame: int
@@ -39,6 +46,8 @@ class FrameFlow:
     mu_dot: np.ndarray
     nu_dot: np.ndarray
     flow_gain: float = None
+    stencil_offsets: tuple = None
+    stencil_weights: tuple = None
 
     def __post_init__(self):
         # Validated once, here: every consumer may take the arrays as they are.
@@ -48,6 +57,16 @@ class FrameFlow:
             self.flow_gain = float(self.flow_gain)
             if not (np.isfinite(self.flow_gain) and self.flow_gain > 0):
                 raise ValueError(f"FrameFlow.flow_gain must be positive, got {self.flow_gain!r}")
+        if (self.stencil_offsets is None) != (self.stencil_weights is None):
+            raise ValueError("FrameFlow.stencil_offsets and stencil_weights go together")
+        if self.stencil_offsets is not None:
+            self.stencil_offsets = tuple(int(o) for o in self.stencil_offsets)
+            self.stencil_weights = tuple(float(w) for w in self.stencil_weights)
+            if (len(self.stencil_offsets) != len(self.stencil_weights)
+                    or len(set(self.stencil_offsets)) != len(self.stencil_offsets)
+                    or not all(np.isfinite(self.stencil_weights))):
+                raise ValueError("FrameFlow.stencil_offsets must be distinct, one finite weight "
+                                 "each")
         self.track_id = np.asarray(self.track_id, dtype=np.int64)
         for name in ("mu", "nu", "mu_dot", "nu_dot"):
             setattr(self, name, np.asarray(getattr(self, name), dtype=float))
@@ -69,7 +88,7 @@ class FrameFlow:
         """The same frame restricted to features ``index`` (mask or integer array)."""
         return FrameFlow(self.frame, self.t_s, self.track_id[index], self.mu[index],
                          self.nu[index], self.mu_dot[index], self.nu_dot[index],
-                         self.flow_gain)
+                         self.flow_gain, self.stencil_offsets, self.stencil_weights)
 
 
 #: Observations farther outside the image than this share of its width (height) are dropped
@@ -314,6 +333,20 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
     row_gain = np.full(n, np.nan)
     if len(c):
         row_gain[c] = np.sqrt(w_prev ** 2 + w_here ** 2 + w_next ** 2)
+    # Each row's stencil: its weights on the positions at offsets -3 .. 3 frames, and which
+    # offsets it takes (a frame whose features share one says so: FrameFlow.stencil_offsets).
+    stencil_w = np.zeros((n, 2 * STENCIL_HALF + 1))
+    stencil_used = np.zeros((n, 2 * STENCIL_HALF + 1), dtype=bool)
+
+    def set_stencil(rows, offsets, weights):
+        stencil_w[rows] = 0.0
+        stencil_used[rows] = False
+        cols = STENCIL_HALF + np.asarray(offsets)
+        stencil_w[rows[:, None], cols[None, :]] = weights
+        stencil_used[rows[:, None], cols[None, :]] = True
+
+    if len(c):
+        set_stencil(c, [-1, 0, 1], np.column_stack([w_prev, w_here, w_next]))
     if accuracy == 4:
         wide = np.zeros(n, dtype=bool)   # two linked neighbours on each side
         wide[2:-2] = central[2:-2] & has_prev[1:-3] & has_next[3:-1]
@@ -323,9 +356,12 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
             w = central_weights(t_s[c[:, None] + offsets] - t_s[c][:, None])
             mu_dot[c] = np.sum(w * mu_s[c[:, None] + offsets], axis=1)
             nu_dot[c] = np.sum(w * nu_s[c[:, None] + offsets], axis=1)
+            set_stencil(c, offsets, w)
     if window == 7:
-        wide, gain_wide, gain = _least_squares_flows(fi_s, t_frame, central, has_prev, has_next,
-                                                     mu_s, nu_s, mu_dot, nu_dot)
+        wide, gain_wide, gain, c, w = _least_squares_flows(fi_s, t_frame, central, has_prev,
+                                                           has_next, mu_s, nu_s, mu_dot, nu_dot)
+        if len(c):
+            set_stencil(c, np.arange(-3, 4), w)
     # One-sided differences, over three frames where the track has them.
     two = np.zeros(n, dtype=bool)      # a two-frame difference: no second neighbour that side
     for side, h, has in ((-1, h1, has_prev), (1, h2, has_next)):
@@ -337,8 +373,11 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
             for out, x in ((mu_dot, mu_s), (nu_dot, nu_s)):
                 out[r3] = w[:, 0] * x[r3] + w[:, 1] * x[r3 + side] + w[:, 2] * x[r3 + 2 * side]
             row_gain[r3] = np.linalg.norm(w, axis=1)
+            set_stencil(r3, side * np.arange(3), w)
         for out, x in ((mu_dot, mu_s), (nu_dot, nu_s)):
             out[r2] = side * (x[r2 + side] - x[r2]) / h[r2]
+        if len(r2):
+            set_stencil(r2, [0, side], np.column_stack([-side / h[r2], side / h[r2]]))
         row_gain[r2] = np.sqrt(2.0) / h[r2]
         two[r2] = True
 
@@ -373,11 +412,29 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
     out = []
     for k, f in enumerate(frames_u):
         s = keep[bounds[k]:bounds[k + 1]]
+        offsets, weights = _shared_stencil(stencil_w[s], stencil_used[s])
         out.append(FrameFlow(frame=int(f), t_s=float(t_frame[k]), track_id=tid_s[s],
                              mu=mu_s[s], nu=nu_s[s], mu_dot=mu_dot[s], nu_dot=nu_dot[s],
                              flow_gain=frame_gain[k] if frame_gain is not None
-                             and np.isfinite(frame_gain[k]) else None))
+                             and np.isfinite(frame_gain[k]) else None,
+                             stencil_offsets=offsets, stencil_weights=weights))
     return out
+
+
+#: Frames either side a difference of :func:`flows_from_tracks` may take (the 7-frame one's 3).
+STENCIL_HALF = 3
+
+
+def _shared_stencil(weights, used):
+    """``(offsets, weights)`` of the stencil every row shares (weights (N, 7) at offsets -3 ..
+    3, ``used`` which ones each row takes), or ``(None, None)`` if they differ or N is 0."""
+    if not len(weights):
+        return None, None
+    scale = np.max(np.abs(weights[0]))
+    if not (np.all(used == used[0]) and np.all(np.abs(weights - weights[0]) <= 1e-9 * scale)):
+        return None, None
+    cols = np.flatnonzero(used[0])
+    return tuple(int(c) - STENCIL_HALF for c in cols), tuple(float(x) for x in weights[0, cols])
 
 
 def _least_squares_flows(fi_s, t_frame, central, has_prev, has_next, mu_s, nu_s, mu_dot, nu_dot,
@@ -385,10 +442,10 @@ def _least_squares_flows(fi_s, t_frame, central, has_prev, has_next, mu_s, nu_s,
     """:func:`flows_from_tracks`' 7-frame slopes, written into ``mu_dot``, ``nu_dot`` where a
     row (sorted by track, then frame) has ``half`` linked neighbours either side.
 
-    Returns ``(wide, gain, three)``: those rows (bool, (n,)), and per frame the flow noise per
-    unit position noise (1/s, (n_frames,)) of its 7-frame slopes (the weights' norm) and of
-    its 3-point central differences (NaN at the log's ends), for a frame with too few wide
-    rows.
+    Returns ``(wide, gain, three, rows, weights)``: those rows (bool, (n,)), per frame the
+    flow noise per unit position noise (1/s, (n_frames,)) of its 7-frame slopes (the weights'
+    norm) and of its 3-point central differences (NaN at the log's ends), for a frame with too
+    few wide rows; and the rows given 7-frame slopes (int) with their weights, (len, 7), 1/s.
     """
     n, n_frames = len(fi_s), len(t_frame)
     wide = central.copy()
@@ -416,7 +473,7 @@ def _least_squares_flows(fi_s, t_frame, central, has_prev, has_next, mu_s, nu_s,
     if n_frames > 2:
         a, b = np.diff(t_frame)[:-1], np.diff(t_frame)[1:]       # to the previous, next frame
         three[1:-1] = np.linalg.norm(central_weights(np.column_stack([-a, 0.0 * a, b])), axis=1)
-    return wide, gain, three
+    return wide, gain, three, c, (w[fi_s[c]] if len(c) else np.zeros((0, len(offsets))))
 
 
 def mismatched_observations(track_id, frame_index, px):

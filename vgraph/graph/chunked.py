@@ -56,6 +56,7 @@ def sub_log(log, lo, hi):
     dt[0] = log.dt_s[0]  # the log's nominal interval (the first frame has no predecessor)
     return replace(log, frames=frames, dt_s=dt, flows=log.flows[lo:hi],
                    left_out_mask=list(log.left_out_mask[lo:hi]),
+                   rate_stencils=tuple(log.rate_stencils[lo:hi]),
                    ends=(log.ends[0] and lo == 0, log.ends[1] and hi == len(log.frames)))
 
 

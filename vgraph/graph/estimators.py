@@ -84,7 +84,8 @@ class TwoStageRun:
     def __init__(self, log, rate_backend, angle_backend, warm=None, keep=None, rotations=None):
         self.log = log
         self.rates = RateStage(log, warm, keep, rotations,
-                               stacked=not rate_backend.incremental)
+                               stacked=not rate_backend.incremental,
+                               incremental=rate_backend.incremental)
         if not rate_backend.incremental:
             rate_backend.cost = self.rates.cost  # the stacked factors without their callbacks
         self.angles = WindAngleStage(log)
@@ -213,17 +214,33 @@ class TwoStageRun:
         return {j: [relative_rotation_factor(c, self.log.R_body_paper)]
                 for j, c in self.chords.items()}
 
-    def report(self, k, omega_body, rate_cov, t_cam, sigma_flow):
+    def report(self, k, omega_body, rate_cov, t_cam, sigma_flow, omega_measured=None):
         """Frame ``k``'s FrameEstimate from the angle backend's current estimate; ``t_cam``,
-        ``sigma_flow``: stage one's direction and the flow noise, for the contamination test."""
+        ``sigma_flow``: stage one's direction and the flow noise, for the contamination test,
+        which removes ``omega_measured`` (the rates the frame's flow measures,
+        :meth:`vgraph.graph.prepare.PreparedLog.measured_rates`; default ``omega_body``)."""
         angles = self.angle_backend.estimate().atVector(A(k))
         cov = self.angles.angle_covariance(k, angles, self.angle_backend.marginal(A(k), 2))
         est = frame_estimate(self.log.frames[k], omega_body, rate_cov, angles, cov,
                              self.log.params, k in self.angles.parallax)
-        if est.status == Status.OK and contaminated(self.log, k, omega_body, t_cam,
+        if omega_measured is None:
+            omega_measured = omega_body
+        if est.status == Status.OK and contaminated(self.log, k, omega_measured, t_cam,
                                                      sigma_flow):
             est = replace(est, status=Status.CONTAMINATED)
         return est
+
+
+def measured(log, rates):
+    """``rates`` (per frame ``(omega_body, t_cam, covariance)``, as
+    :meth:`TwoStageRun.rates_of` gives them) with each frame's rates replaced by those its flow
+    measures (:meth:`vgraph.graph.prepare.PreparedLog.measured_rates`); the covariance is the
+    frame's own key's (the neighbours' rates are nearly as well known and tied to it by the
+    walk)."""
+    if not any(log.rate_stencil(k) is not None for k in range(len(rates))):
+        return rates
+    omegas = log.measured_rates(np.array([r[0] for r in rates]))
+    return [(w, t, cov) for w, (_, t, cov) in zip(omegas, rates)]
 
 
 class GraphEstimator:
@@ -283,7 +300,8 @@ class GraphEstimator:
         rejected = set()
         for _ in range(SCREENING_PASSES):
             found = inconsistent_tracks(
-                log, rates, list(run.chords.values()) + run.screening_chords(rates, sigma))
+                log, measured(log, rates),
+                list(run.chords.values()) + run.screening_chords(rates, sigma))
             if len(found ^ rejected) <= SCREENING_SETTLED * len(found):
                 break  # settled: the tracks on the edge of the test change nothing measurable
             keep = untouched_frames(log, found ^ rejected)
@@ -306,14 +324,17 @@ class GraphEstimator:
             chords = run.chords_ending(rates, sigma)
         # the marginals of the last pass alone: the screening and the chords use the estimates
         rates = [(w, t, run.rate_backend.marginal(W(k), 3)) for k, (w, t, _) in enumerate(rates)]
+        # What each frame's flow measured (the stencil's average of the rates) is what stage
+        # two and the checks remove from it; the rates reported are the keys' own.
+        seen = measured(log, rates)
         for k in progress_steps(K, "wind angles", progress):
-            run.add_angles(k, sigma, *rates[k], extra=chords.get(k, ()))
+            run.add_angles(k, sigma, *seen[k], extra=chords.get(k, ()))
         out = []
         for k in range(K) if reported is None else reported:
-            est = run.report(k, rates[k][0], rates[k][2], rates[k][1], sigma)
+            est = run.report(k, rates[k][0], rates[k][2], rates[k][1], sigma, seen[k][0])
             # stage two's chords may carry a direction the frame's own flow rejects: say so
             off = offline_disagreement(log.frames[k], sigma * log.noise_scale(k), log.params,
-                                       rates[k][0], rates[k][1], (est.alpha, est.beta))
+                                       seen[k][0], rates[k][1], (est.alpha, est.beta))
             out.append(est if off is None else widened(est, off))
         return out
 

@@ -140,6 +140,13 @@ class GraphParameters:
         With chords: stage one is solved once more with attitude keys, each chord's measured
         relative rotation tying the rates' integral over the pair (:mod:`vgraph.graph.attitude`).
         Default True. docs/tuning.md#attitude-in-stage-one
+    stencil_rates : bool
+        Offline: a frame's Eq. 38 factor is evaluated at the rates its flow's difference
+        measures, the stencil's average of the rate keys it spans
+        (:func:`vgraph.factors.stencils.stencil_rate_coefficients`; Simpson's ``(1, 4, 1) / 6``
+        of ``W(k-1), W(k), W(k+1)`` for a central difference), and stage two, the screening and
+        the consistency checks remove that average; False: the instantaneous ``W(k)`` alone,
+        as a causal run always does. docs/tuning.md#the-rates-a-stencil-measures-session-10
     """
 
     pixel_noise_px: float | None = None
@@ -166,6 +173,7 @@ class GraphParameters:
     chord_lag_s: float | None = None
     rate_walk_huber: float | None = None
     chord_rotations: bool = True
+    stencil_rates: bool = True
 
     def __post_init__(self):
         if self.pixel_noise_px is not None and not (np.isfinite(self.pixel_noise_px)

@@ -5,6 +5,7 @@ from functools import cached_property
 import numpy as np
 
 from vgraph.datasets.camera import CameraModel
+from vgraph.factors.stencils import stencil_rate_coefficients
 from vgraph.feature_selection import select_features
 from vgraph.flow import FrameFlow
 
@@ -99,6 +100,11 @@ class PreparedLog:
         Whether the first and the last frame are the recording's ends, where the rates' walk
         gives way to a slope prior (:func:`vgraph.graph.priors.rate_slope_change`): not a
         chunk's inner ends (:func:`vgraph.graph.chunked.sub_log`), nor a causal run's.
+    rate_stencils : tuple of ((tuple of int, array) or None)
+        Per frame, the offsets of the frames whose rates its flow's difference averages and
+        their coefficients (:func:`frame_rate_stencils`); None (or the tuple empty) where the
+        frame's factor takes its own rates alone. Use :meth:`rate_stencil`, which also says
+        None where the stencil reaches outside the log (a chunk's inner ends).
     """
 
     frames: list
@@ -114,6 +120,29 @@ class PreparedLog:
     rate_walk_huber: float = np.inf
     flow_gain: float = None
     ends: tuple = (True, True)
+    rate_stencils: tuple = ()
+
+    def rate_stencil(self, k):
+        """``(offsets (tuple of int), coefficients (array))`` of the rates frame ``k``'s flow
+        measures, ``sum_i c_i omega(k + offsets_i)``, or None: its own rates alone (no stencil
+        known, the model off, or one reaching outside this log)."""
+        stencil = self.rate_stencils[k] if k < len(self.rate_stencils) else None
+        if stencil is None or not all(0 <= k + o < len(self.frames) for o in stencil[0]):
+            return None
+        return stencil
+
+    def measured_rates(self, omegas):
+        """The rates each frame's flow measures, from every frame's body rates ``omegas`` (K, 3),
+        rad/s: the stencil's average (:meth:`rate_stencil`) where the frame has one, else its
+        own (K, 3)."""
+        omegas = np.asarray(omegas, dtype=float)
+        out = omegas.copy()
+        for k in range(len(omegas)):
+            stencil = self.rate_stencil(k)
+            if stencil is not None:
+                offsets, c = stencil
+                out[k] = c @ omegas[[k + o for o in offsets]]
+        return out
 
     def wind_flow_noise(self, sigma_flow):
         """The flow noise stage two weighs its flow-line factors with, 1/s, for flow noise
@@ -223,9 +252,27 @@ def prepare_log(flows, camera, params, causal=False):
     walk = params.rate_walk_huber
     if walk is None:
         walk = CAUSAL_RATE_WALK_HUBER if causal else np.inf
+    stencils = frame_rate_stencils(flows, t) if params.stencil_rates and not causal else ()
     return PreparedLog(frames, R, dt, focal, sigma_flow, float(search), params,
                        float(chord), flows, [None] * len(frames), float(walk), flow_gain,
-                       (not causal, not causal))
+                       (not causal, not causal), stencils)
+
+
+def frame_rate_stencils(flows, t):
+    """Per flow, ``(offsets, coefficients)`` of the rates its difference measures
+    (:func:`vgraph.factors.stencils.stencil_rate_coefficients` at the frames' times ``t`` (K,),
+    s), or None: no stencil said (:attr:`vgraph.flow.FrameFlow.stencil_offsets`), a stencil
+    reaching outside the flows, or one of a single frame. Tuple of length K."""
+    out = []
+    for k, flow in enumerate(flows):
+        offsets = flow.stencil_offsets
+        if (offsets is None or len(offsets) < 2
+                or not all(0 <= k + o < len(flows) for o in offsets)):
+            out.append(None)
+            continue
+        tau = np.array([t[k + o] - t[k] for o in offsets])
+        out.append((tuple(offsets), stencil_rate_coefficients(tau, flow.stencil_weights)))
+    return tuple(out)
 
 
 def prepare_frame(k, flow, params, R_body_paper):

@@ -20,7 +20,7 @@ from .initial import initial_guess, nominal_direction, search_valleys_from_j3
 from .priors import chain_start, direction_walk, rate_slope_change, rate_walk
 
 
-def rates_factors(frame, params, sigma_flow, t_ref, stacked=None):
+def rates_factors(frame, params, sigma_flow, t_ref, stacked=None, stencil=None):
     """Stage-one feature factors of one frame (list).
 
     ``sigma_flow``: flow noise, 1/s (the whitened residual's sigma); the raw residual uses one
@@ -28,20 +28,23 @@ def rates_factors(frame, params, sigma_flow, t_ref, stacked=None):
     (:func:`~vgraph.factors.gtsam_factors.raw_residual_sigma`). ``stacked``: a
     :class:`~vgraph.factors.gtsam_factors.StackedRatesFoe` of the frame's rotation and
     kernel, to make the per-frame factor from (a batch solve's: the same factor, evaluated
-    with every other frame's at once).
+    with every other frame's at once). ``stencil``: ``(offsets, coefficients)`` of the rates
+    the frame's flow measures (:meth:`vgraph.graph.prepare.PreparedLog.rate_stencil`): the
+    factors span ``W(k + offsets)`` and are evaluated at their weighted sum; None: ``W(k)``.
     """
-    f, R = frame.flow, frame.R_body_paper
+    f, R, k = frame.flow, frame.R_body_paper, frame.k
     sigma = (sigma_flow if params.whitened
              else gf.raw_residual_sigma(f.mu, f.nu, t_ref, sigma_flow))
+    keys, c = (W(k), None) if stencil is None else ([W(k + o) for o in stencil[0]], stencil[1])
     if params.layout == "frame" and stacked is not None:
-        return [stacked.factor(W(frame.k), T(frame.k), f.mu, f.nu, f.mu_dot, f.nu_dot, sigma)]
+        return [stacked.factor(keys, T(k), f.mu, f.nu, f.mu_dot, f.nu_dot, sigma, c)]
     if params.layout == "frame":
-        return [gf.rates_foe_frame_factor(W(frame.k), T(frame.k), f.mu, f.nu, f.mu_dot, f.nu_dot,
-                                          R, sigma, params.robust_kernel,
-                                          params.robust_threshold, params.whitened)]
+        return [gf.rates_foe_frame_factor(keys, T(k), f.mu, f.nu, f.mu_dot, f.nu_dot, R, sigma,
+                                          params.robust_kernel, params.robust_threshold,
+                                          params.whitened, c)]
     noise = gf.noise_model(sigma, params.robust_kernel, params.robust_threshold)
-    return [gf.rates_foe_factor(W(frame.k), T(frame.k), f.mu[i], f.nu[i], f.mu_dot[i],
-                                f.nu_dot[i], R, noise, params.whitened) for i in range(len(f))]
+    return [gf.rates_foe_factor(keys, T(k), f.mu[i], f.nu[i], f.mu_dot[i], f.nu_dot[i], R, noise,
+                                params.whitened, c) for i in range(len(f))]
 
 
 class RateStage:
@@ -67,6 +70,12 @@ class RateStage:
         :class:`~vgraph.factors.track_factors.StackedAttitudeKinematics` (for a batch solve,
         which linearises every factor at one ``Values``; an incremental one relinearises a
         few).
+    incremental : bool
+        For an incremental solver, which cannot take a factor over a key it does not hold yet:
+        a frame whose flow spans later frames' rates (:meth:`~vgraph.graph.prepare.PreparedLog.
+        rate_stencil`) gets its factor with the last of them, and only where its direction is
+        tied to an earlier one meanwhile (else it takes its own rates alone). A batch solve
+        gets every frame's factor with its stencil's last frame too.
 
     Attributes
     ----------
@@ -75,8 +84,12 @@ class RateStage:
         estimate once :meth:`update_previous` has been called.
     """
 
-    def __init__(self, log, warm=None, keep=None, rotations=None, stacked=False):
+    def __init__(self, log, warm=None, keep=None, rotations=None, stacked=False,
+                 incremental=False):
         self.log = log
+        self.incremental = incremental
+        #: ``{k: [(frame, sigma_flow, t_ref, stencil)]}``: feature factors that wait for W(k).
+        self._pending = {}
         p = log.params
         self.stacked = (gf.StackedRatesFoe(log.R_body_paper, p.robust_kernel,
                                            p.robust_threshold, p.whitened)
@@ -116,10 +129,19 @@ class RateStage:
         if frame.ok:
             values.insert(T(k), gtsam.Unit3(t0))
             keys.append(T(k))
-            for factor in rates_factors(frame, p, sigma_flow, t0, self.stacked):
-                self._add(graph, factor, stacked=self.stacked is not None)
             j = self.last_direction_k
-            if j is not None and frame.t_s - log.frames[j].t_s < max_direction_gap_s:
+            walk = j is not None and frame.t_s - log.frames[j].t_s < max_direction_gap_s
+            stencil = log.rate_stencil(k)
+            if stencil is not None and self.incremental and not walk and max(stencil[0]) > 0:
+                stencil = None  # T(k) must be determined by the factors it comes with
+            due = k if stencil is None else k + max(0, max(stencil[0]))
+            self._pending.setdefault(due, []).append((frame, sigma_flow, t0, stencil))
+        # the feature factors whose last rate key is W(k): frame k's own, or an earlier frame's
+        for waiting, sigma, t_ref, stencil in self._pending.pop(k, ()):
+            for factor in rates_factors(waiting, p, sigma, t_ref, self.stacked, stencil):
+                self._add(graph, factor, stacked=self.stacked is not None)
+        if frame.ok:
+            if walk:
                 self._add(graph, direction_walk(j, k, log))
             self.last_direction_k = k
         if self.rotations is not None:
