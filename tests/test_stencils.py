@@ -98,7 +98,7 @@ def test_flows_say_their_stencil_and_measure_its_rate_average(window):
     assert stencils[1] == (-1, 0, 1)
     if window == 7:
         assert stencils[5] == (-3, -2, -1, 0, 1, 2, 3)
-    log = prepare_log(flows, cam, GraphParameters(min_features=5, pixel_noise_px=0.5))
+    log = prepare_log(flows, cam, GraphParameters(pixel_noise_px=0.5, stencil_rates=True))
     worst_instant = 0.0
     for k, f in enumerate(flows):
         offsets, c = log.rate_stencil(k)
@@ -207,3 +207,33 @@ def test_stencil_factor_layouts_agree(kernel):
     moved.update(W(0), v.atVector(W(0)) + 0.01)   # a neighbour's key moved: the cache is stale
     np.testing.assert_allclose(_hessian([ours, ours2], order, moved)[0],
                                _hessian([frame, lone], order, moved)[0], rtol=1e-9, atol=1e-9)
+
+
+def test_offline_estimators_model_the_stencil_and_a_causal_run_does_not():
+    """On a noise-free hard roll (p' up to 94 deg/s^2) the 3-point difference's own error, the
+    stencil's average against the rates at the frame, is most of the rates' error: with the
+    stencil modelled the smoother's and iSAM2's interior p errors fall to under 0.7 of the
+    instantaneous model's (0.024 against 0.044 deg/s for the smoother when written); the
+    fixed-lag smoother, causal, keeps the instantaneous model (the same estimates)."""
+    from vgraph.datasets.synthetic import make_synthetic_log
+    from vgraph.flow import log_flows
+    from vgraph.graph import FixedLagEstimator, IncrementalEstimator
+    from vgraph.results import estimates_to_columns
+
+    def omega(t):
+        return np.deg2rad([20.0 + 30.0 * np.sin(np.pi * t), 8.0 + 8.0 * np.cos(np.pi * t), -3.0])
+
+    log = make_synthetic_log(n_frames=61, noise_px=0.0, seed=2, omega_body=omega)
+    flows = log_flows(log)
+    p = np.asarray(log.truth["p_rad_s"])
+
+    def interior_rms(cls, on):
+        est = estimates_to_columns(cls(stencil_rates=on).estimate(flows, log.camera))
+        return est, float(np.sqrt(np.mean((est["p_rad_s"] - p)[1:-1] ** 2)))
+
+    for cls in (SmootherEstimator, IncrementalEstimator):
+        _, off = interior_rms(cls, False)
+        _, on = interior_rms(cls, True)
+        assert on < 0.7 * off, cls.__name__
+    (a, _), (b, _) = interior_rms(FixedLagEstimator, False), interior_rms(FixedLagEstimator, True)
+    np.testing.assert_array_equal(a["p_rad_s"], b["p_rad_s"])

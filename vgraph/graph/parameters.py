@@ -146,7 +146,9 @@ class GraphParameters:
         (:func:`vgraph.factors.stencils.stencil_rate_coefficients`; Simpson's ``(1, 4, 1) / 6``
         of ``W(k-1), W(k), W(k+1)`` for a central difference), and stage two, the screening and
         the consistency checks remove that average; False: the instantaneous ``W(k)`` alone,
-        as a causal run always does. docs/tuning.md#the-rates-a-stencil-measures-session-10
+        as a causal run always does. Default False: it halves the noise-free floor and the
+        agile entries' p error, but the deconvolution costs q and r 15-20% at 0.5 px.
+        docs/tuning.md#the-rates-a-stencil-measures-session-10
     """
 
     pixel_noise_px: float | None = None
@@ -173,7 +175,7 @@ class GraphParameters:
     chord_lag_s: float | None = None
     rate_walk_huber: float | None = None
     chord_rotations: bool = True
-    stencil_rates: bool = True
+    stencil_rates: bool = False
 
     def __post_init__(self):
         if self.pixel_noise_px is not None and not (np.isfinite(self.pixel_noise_px)
