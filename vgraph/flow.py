@@ -207,9 +207,10 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
     central difference's noise), else over two, which is the flow half a frame away: its
     error, angular acceleration times dt/2, reaches several times the flow noise of 0.5 px
     tracks in a hard roll (and was most of the rate error of 2-4 s logs of agile flight,
-    docs/tuning.md#the-logs-end-frames). So by default (``one_sided="fallback"``) one-sided
-    differences are used only in frames with fewer than :data:`MIN_CENTRAL_FEATURES` central
-    differences (the log's first and last frames, a tracker restart), and there the
+    docs/tuning.md#the-logs-end-frames-session-10). So by default
+    (``one_sided="fallback"``) one-sided differences are used only in frames with fewer than
+    :data:`MIN_CENTRAL_FEATURES` central differences (the log's first and last frames, a
+    tracker restart), and there the
     two-frame ones only if fewer than that many three-frame ones exist. Such a frame's
     ``flow_gain`` says its noise (the largest of its differences'). One seen at neither
     neighbour is left out of that frame. An observation
