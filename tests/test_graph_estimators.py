@@ -501,3 +501,60 @@ def test_rate_slope_change_jacobians_and_its_sigma_under_the_walk():
     walks = np.concatenate([np.zeros((4000, 1, 3)), np.cumsum(steps, axis=1)], axis=1)
     r = np.array([error(*x) for x in walks])
     assert np.std(r) == pytest.approx(factor.noiseModel().sigmas()[0], rel=0.05)
+
+
+def test_stencil_bends_are_the_stencils_average_minus_the_rates():
+    """Zero for rates linear in time (every stencil's average is then the rate at the frame),
+    ``dt^2 / 6`` times the second derivative for a quadratic at central frames, and none with
+    ``stencil_rates`` on (the model has the average)."""
+    from vgraph.datasets.synthetic import make_synthetic_log
+    from vgraph.flow import log_flows
+    from vgraph.graph.estimators import stencil_bends
+
+    log = make_synthetic_log(n_frames=12, n_points=60)
+    flows = log_flows(log)
+    prepared = prepare_log(flows, log.camera, GraphParameters(pixel_noise_px=0.3))
+    t = np.array([f.t_s for f in flows])
+    line = [(np.array([0.1, -0.2, 0.05]) + np.array([0.3, 0.1, -0.2]) * tk, None, None)
+            for tk in t]
+    np.testing.assert_allclose(stencil_bends(prepared, line), 0.0, atol=1e-15)
+    a = np.array([2.0, -1.0, 0.5])     # rad/s^3
+    quad = [(a * tk ** 2, None, None) for tk in t]
+    bends = stencil_bends(prepared, quad)
+    dt = t[1] - t[0]
+    d = a * 2.0 * dt ** 2 / 6          # omega'' = 2 a
+    for k in range(1, len(t) - 1):
+        np.testing.assert_allclose(bends[k], np.outer(d, d), rtol=1e-6, atol=1e-18)
+    assert np.all(bends[0].diagonal() > 0)      # one-sided: the average of a quadratic
+    on = prepare_log(flows, log.camera, GraphParameters(pixel_noise_px=0.3, stencil_rates=True))
+    assert np.all(stencil_bends(on, quad) == 0.0)
+
+
+def test_rate_sigmas_cover_a_rolls_onset():
+    """A roll that starts within a frame (p from 0 at 240 deg/s^2): the frame at its onset
+    measures the rates' average over its stencil, 2 deg/s from the rate there, where the flow's
+    noise alone gives a sigma of 0.05 deg/s (z 40). The bend term, from the estimates' own
+    stencil average, brings it to z 3.1 when written (the smoothed estimates round the corner,
+    so the term sees a third of it); the estimates are unchanged."""
+    from vgraph.datasets.synthetic import make_synthetic_log
+    from vgraph.flow import log_flows
+    from vgraph.graph.estimators import stencil_bends
+    from vgraph.results import estimates_to_columns
+
+    def omega(t):
+        return np.deg2rad([240.0 * max(t - 0.5, 0.0), 3.0, -2.0])
+
+    log = make_synthetic_log(n_frames=31, noise_px=0.1, noise="gaussian", seed=3,
+                             omega_body=omega, substeps=60)
+    flows = log_flows(log)
+    est = estimates_to_columns(SmootherEstimator().estimate(flows, log.camera))
+    p = np.asarray(log.truth["p_rad_s"])
+    err = np.abs(est["p_rad_s"] - p)
+    k = int(np.argmax(err))
+    assert abs(log.truth["t_s"][k] - 0.5) < 0.04 and np.rad2deg(err[k]) > 1.0   # the onset
+    rates = [(np.array([est[f"{a}_rad_s"][j] for a in "pqr"]), None, None)
+             for j in range(len(flows))]
+    bend = stencil_bends(prepare_log(flows, log.camera, GraphParameters()), rates)[k, 0, 0]
+    flow_only = np.sqrt(est["sigma_p_rad_s"][k] ** 2 - bend)
+    assert err[k] / flow_only > 20.0
+    assert err[k] / est["sigma_p_rad_s"][k] < 3.5

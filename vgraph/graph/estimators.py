@@ -26,7 +26,7 @@ from .consistency import frame_disagreement, largest, offline_disagreement, wide
 from .noise import CausalFlowNoise
 from .parameters import (NOISE_WARMUP_S, SCREENING_PASSES, SCREENING_SETTLED,
                          GraphParameters)
-from .prepare import prepare_log
+from .prepare import frame_rate_stencils, prepare_log
 from .screening import (SCREENING_CHORD_LAG_S, CausalScreening, causal_screening_lag_s,
                         contaminated, inconsistent_tracks, untouched_frames)
 from .rates import RateStage
@@ -231,6 +231,29 @@ class TwoStageRun:
         return est
 
 
+def stencil_bends(log, rates):
+    """Per frame, the covariance (3, 3), (rad/s)^2, that the instantaneous model's error adds to
+    its reported rates: ``d d^T``, ``d`` the stencil's average of the estimated rates
+    (:func:`vgraph.factors.stencils.stencil_rate_coefficients`: what the frame's flow measured)
+    minus the frame's own. Where the rates bend within a stencil (a roll's onset: p from 0 to
+    8-15 deg/s within a frame) the flow measures their average, 1-3 deg/s from the rates at the
+    frame, at sigmas of 0.05-0.1; where they are smooth ``d`` is small
+    (docs/tuning.md#the-rates-sigma-where-they-bend-within-a-stencil-session-10). Zeros with
+    ``stencil_rates`` (the model has the average) and where a frame's stencil is unknown or
+    reaches outside the log. ``rates``: per frame ``(omega_body, t_cam, covariance)``."""
+    out = np.zeros((len(rates), 3, 3))
+    if log.params.stencil_rates:
+        return out
+    t = np.array([f.t_s for f in log.frames])
+    omegas = np.array([r[0] for r in rates], dtype=float)
+    for k, stencil in enumerate(frame_rate_stencils(log.flows, t)):
+        if stencil is not None:
+            offsets, c = stencil
+            d = c @ omegas[[k + o for o in offsets]] - omegas[k]
+            out[k] = np.outer(d, d)
+    return out
+
+
 def measured(log, rates):
     """``rates`` (per frame ``(omega_body, t_cam, covariance)``, as
     :meth:`TwoStageRun.rates_of` gives them) with each frame's rates replaced by those its flow
@@ -329,9 +352,11 @@ class GraphEstimator:
         seen = measured(log, rates)
         for k in progress_steps(K, "wind angles", progress):
             run.add_angles(k, sigma, *seen[k], extra=chords.get(k, ()))
+        bends = stencil_bends(log, rates)
         out = []
         for k in range(K) if reported is None else reported:
-            est = run.report(k, rates[k][0], rates[k][2], rates[k][1], sigma, seen[k][0])
+            est = run.report(k, rates[k][0], rates[k][2] + bends[k], rates[k][1], sigma,
+                             seen[k][0])
             # stage two's chords may carry a direction the frame's own flow rejects: say so
             off = offline_disagreement(log.frames[k], sigma * log.noise_scale(k), log.params,
                                        seen[k][0], rates[k][1], (est.alpha, est.beta))
