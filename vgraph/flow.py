@@ -334,17 +334,16 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
     row_gain = np.full(n, np.nan)
     if len(c):
         row_gain[c] = np.sqrt(w_prev ** 2 + w_here ** 2 + w_next ** 2)
-    # Each row's stencil: its weights on the positions at offsets -3 .. 3 frames, and which
-    # offsets it takes (a frame whose features share one says so: FrameFlow.stencil_offsets).
-    stencil_w = np.zeros((n, 2 * STENCIL_HALF + 1))
-    stencil_used = np.zeros((n, 2 * STENCIL_HALF + 1), dtype=bool)
+    # Each row's stencil, as a code into a table of (offsets, rows, their weights): a frame
+    # whose features share one says so (FrameFlow.stencil_offsets). Linked neighbours are
+    # adjacent frames, so one code's weights are the same across a frame's rows; a code per
+    # row, not its weights, keeps the record at a byte a row.
+    stencil_code = np.zeros(n, dtype=np.int8)
+    stencil_table = [None]
 
     def set_stencil(rows, offsets, weights):
-        stencil_w[rows] = 0.0
-        stencil_used[rows] = False
-        cols = STENCIL_HALF + np.asarray(offsets)
-        stencil_w[rows[:, None], cols[None, :]] = weights
-        stencil_used[rows[:, None], cols[None, :]] = True
+        stencil_table.append((tuple(int(o) for o in offsets), rows, weights))
+        stencil_code[rows] = len(stencil_table) - 1
 
     if len(c):
         set_stencil(c, [-1, 0, 1], np.column_stack([w_prev, w_here, w_next]))
@@ -413,7 +412,7 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
     out = []
     for k, f in enumerate(frames_u):
         s = keep[bounds[k]:bounds[k + 1]]
-        offsets, weights = _shared_stencil(stencil_w[s], stencil_used[s])
+        offsets, weights = _shared_stencil(stencil_code[s], s, stencil_table)
         out.append(FrameFlow(frame=int(f), t_s=float(t_frame[k]), track_id=tid_s[s],
                              mu=mu_s[s], nu=nu_s[s], mu_dot=mu_dot[s], nu_dot=nu_dot[s],
                              flow_gain=frame_gain[k] if frame_gain is not None
@@ -426,16 +425,16 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
 STENCIL_HALF = 3
 
 
-def _shared_stencil(weights, used):
-    """``(offsets, weights)`` of the stencil every row shares (weights (N, 7) at offsets -3 ..
-    3, ``used`` which ones each row takes), or ``(None, None)`` if they differ or N is 0."""
-    if not len(weights):
+def _shared_stencil(codes, rows, table):
+    """``(offsets, weights)`` of the stencil every one of a frame's ``rows`` shares (``codes``
+    into ``table``, whose entries are ``(offsets, rows, weights)``), offsets ascending, or
+    ``(None, None)`` if they differ or there are none."""
+    if not len(codes) or codes[0] == 0 or np.any(codes != codes[0]):
         return None, None
-    scale = np.max(np.abs(weights[0]))
-    if not (np.all(used == used[0]) and np.all(np.abs(weights - weights[0]) <= 1e-9 * scale)):
-        return None, None
-    cols = np.flatnonzero(used[0])
-    return tuple(int(c) - STENCIL_HALF for c in cols), tuple(float(x) for x in weights[0, cols])
+    offsets, coded, weights = table[int(codes[0])]
+    w = np.asarray(weights)[np.searchsorted(coded, rows[0])]
+    order = np.argsort(offsets)
+    return tuple(offsets[i] for i in order), tuple(float(w[i]) for i in order)
 
 
 def _least_squares_flows(fi_s, t_frame, central, has_prev, has_next, mu_s, nu_s, mu_dot, nu_dot,
