@@ -26,7 +26,7 @@ from .consistency import frame_disagreement, largest, offline_disagreement, wide
 from .noise import CausalFlowNoise
 from .parameters import (NOISE_WARMUP_S, SCREENING_PASSES, SCREENING_SETTLED,
                          GraphParameters)
-from .prepare import frame_rate_stencils, prepare_log
+from .prepare import prepare_log
 from .screening import (SCREENING_CHORD_LAG_S, CausalScreening, causal_screening_lag_s,
                         contaminated, inconsistent_tracks, untouched_frames)
 from .rates import RateStage
@@ -241,17 +241,11 @@ def stencil_bends(log, rates):
     (docs/tuning.md#the-rates-sigma-where-they-bend-within-a-stencil-session-10). Zeros with
     ``stencil_rates`` (the model has the average) and where a frame's stencil is unknown or
     reaches outside the log. ``rates``: per frame ``(omega_body, t_cam, covariance)``."""
-    out = np.zeros((len(rates), 3, 3))
     if log.params.stencil_rates:
-        return out
-    t = np.array([f.t_s for f in log.frames])
+        return np.zeros((len(rates), 3, 3))
     omegas = np.array([r[0] for r in rates], dtype=float)
-    for k, stencil in enumerate(frame_rate_stencils(log.flows, t)):
-        if stencil is not None:
-            offsets, c = stencil
-            d = c @ omegas[[k + o for o in offsets]] - omegas[k]
-            out[k] = np.outer(d, d)
-    return out
+    d = log.stencil_average(omegas) - omegas
+    return d[:, :, None] * d[:, None, :]
 
 
 def measured(log, rates):

@@ -102,9 +102,10 @@ class PreparedLog:
         chunk's inner ends (:func:`vgraph.graph.chunked.sub_log`), nor a causal run's.
     rate_stencils : tuple of ((tuple of int, array) or None)
         Per frame, the offsets of the frames whose rates its flow's difference averages and
-        their coefficients (:func:`frame_rate_stencils`); None (or the tuple empty) where the
-        frame's factor takes its own rates alone. Use :meth:`rate_stencil`, which also says
-        None where the stencil reaches outside the log (a chunk's inner ends).
+        their coefficients (:func:`frame_rate_stencils`); None (or the tuple empty: a causal
+        run) where no stencil is known. Use :meth:`rate_stencil` (the model's, None with
+        ``stencil_rates`` off) or :meth:`stencil_average`, which also leave out a stencil
+        reaching outside the log (a chunk's inner ends).
     """
 
     frames: list
@@ -122,27 +123,40 @@ class PreparedLog:
     ends: tuple = (True, True)
     rate_stencils: tuple = ()
 
-    def rate_stencil(self, k):
-        """``(offsets (tuple of int), coefficients (array))`` of the rates frame ``k``'s flow
-        measures, ``sum_i c_i omega(k + offsets_i)``, or None: its own rates alone (no stencil
-        known, the model off, or one reaching outside this log)."""
+    def _stencil(self, k):
+        """Frame ``k``'s ``(offsets, coefficients)`` inside this log, or None."""
         stencil = self.rate_stencils[k] if k < len(self.rate_stencils) else None
         if stencil is None or not all(0 <= k + o < len(self.frames) for o in stencil[0]):
             return None
         return stencil
 
-    def measured_rates(self, omegas):
-        """The rates each frame's flow measures, from every frame's body rates ``omegas`` (K, 3),
-        rad/s: the stencil's average (:meth:`rate_stencil`) where the frame has one, else its
-        own (K, 3)."""
+    def rate_stencil(self, k):
+        """``(offsets (tuple of int), coefficients (array))`` of the rates frame ``k``'s flow
+        measures, ``sum_i c_i omega(k + offsets_i)``, as the model takes them, or None: its own
+        rates alone (``stencil_rates`` off, no stencil known, or one reaching outside this
+        log)."""
+        return self._stencil(k) if self.params.stencil_rates else None
+
+    def stencil_average(self, omegas):
+        """Each frame's stencil average (:meth:`rate_stencil`'s, whether or not the model takes
+        it) of every frame's body rates ``omegas`` (K, 3), rad/s; a frame's own rates where it
+        has no stencil. (K, 3)."""
         omegas = np.asarray(omegas, dtype=float)
         out = omegas.copy()
         for k in range(len(omegas)):
-            stencil = self.rate_stencil(k)
+            stencil = self._stencil(k)
             if stencil is not None:
                 offsets, c = stencil
                 out[k] = c @ omegas[[k + o for o in offsets]]
         return out
+
+    def measured_rates(self, omegas):
+        """The rates each frame's flow measures as the model sees them, from every frame's body
+        rates ``omegas`` (K, 3), rad/s: :meth:`stencil_average` with ``stencil_rates``, else
+        their own (K, 3)."""
+        if self.params.stencil_rates:
+            return self.stencil_average(omegas)
+        return np.array(omegas, dtype=float)
 
     def wind_flow_noise(self, sigma_flow):
         """The flow noise stage two weighs its flow-line factors with, 1/s, for flow noise
@@ -252,7 +266,8 @@ def prepare_log(flows, camera, params, causal=False):
     walk = params.rate_walk_huber
     if walk is None:
         walk = CAUSAL_RATE_WALK_HUBER if causal else np.inf
-    stencils = frame_rate_stencils(flows, t) if params.stencil_rates and not causal else ()
+    # the model's averages (stencil_rates), or the reported rates' bend term without it
+    stencils = frame_rate_stencils(flows, t) if not causal else ()
     return PreparedLog(frames, R, dt, focal, sigma_flow, float(search), params,
                        float(chord), flows, [None] * len(frames), float(walk), flow_gain,
                        (not causal, not causal), stencils)
