@@ -301,14 +301,9 @@ def rates_foe_frame_factor(key_rates, key_direction, mu, nu, mu_dot, nu_dot, R_b
         ``Robust(kernel, Isotropic(sigma_i))`` and its error is theirs, ``sum rho(e_i/sigma_i)``.
     """
     keys, c = _rate_keys(key_rates, rate_coefficients)
-    return _frame_factor(keys + [key_direction], partial(_stencil_residual, c),
+    return _frame_factor(keys + [key_direction],
+                         partial(_rates_foe_frame_residual, coefficients=c),
                          (mu, nu, mu_dot, nu_dot), R_body_paper, whiten, sigma, kernel, k)
-
-
-def _stencil_residual(coefficients, meas, R_body_paper, whiten, values, keys, want_h):
-    """:func:`_rates_foe_frame_residual` with the rate coefficients bound first."""
-    return _rates_foe_frame_residual(meas, R_body_paper, whiten, values, keys, want_h,
-                                     coefficients)
 
 
 # --------------------------------------------------------------------------- stage two: wind angles

@@ -210,11 +210,9 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
     docs/tuning.md#the-logs-end-frames-session-10). So by default
     (``one_sided="fallback"``) one-sided differences are used only in frames with fewer than
     :data:`MIN_CENTRAL_FEATURES` central differences (the log's first and last frames, a
-    tracker restart), and there the
-    two-frame ones only if fewer than that many three-frame ones exist. Such a frame's
-    ``flow_gain`` says its noise (the largest of its differences'). One seen at neither
-    neighbour is left out of that frame. An observation
-    more than :data:`OUTSIDE_IMAGE_MARGIN` of the image outside it, or one that jumps off its
+    tracker restart), and there the two-frame ones only if fewer than that many three-frame
+    ones exist. Such a frame's ``flow_gain`` says its noise (the largest of its differences').
+    One seen at neither neighbour is left out of that frame. An observation more than :data:`OUTSIDE_IMAGE_MARGIN` of the image outside it, or one that jumps off its
     track (:func:`mismatched_observations`), is a mismatch: it and the differences that use it
     are not finite.
 
@@ -419,10 +417,6 @@ def flows_from_tracks(tracks, camera, one_sided="fallback", order=2, window=3):
                              and np.isfinite(frame_gain[k]) else None,
                              stencil_offsets=offsets, stencil_weights=weights))
     return out
-
-
-#: Frames either side a difference of :func:`flows_from_tracks` may take (the 7-frame one's 3).
-STENCIL_HALF = 3
 
 
 def _shared_stencil(codes, rows, table):
