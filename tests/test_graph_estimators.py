@@ -503,6 +503,95 @@ def test_rate_slope_change_jacobians_and_its_sigma_under_the_walk():
     assert np.std(r) == pytest.approx(factor.noiseModel().sigmas()[0], rel=0.05)
 
 
+def test_rate_acceleration_jacobians_and_its_sigma_under_a_walking_acceleration():
+    """The slope prior: analytic Jacobians equal gtsam's numerical derivatives, its residual
+    is zero on rates linear in time (uneven steps), its sigma is the spread an angular
+    acceleration walking at ``rate_acceleration_psd`` gives the residual (a seeded Monte
+    Carlo of the rates integrated finely), and its Huber kernel is at the set threshold."""
+    from types import SimpleNamespace
+
+    import gtsam
+    from gtsam.symbol_shorthand import W
+    from gtsam.utils.numerical_derivative import (numericalDerivative31, numericalDerivative32,
+                                                  numericalDerivative33)
+
+    from vgraph.graph.priors import rate_acceleration
+
+    rng = np.random.default_rng(0)
+    dt = np.array([0.033, 0.030, 0.036])
+    psd = 0.05
+    log = SimpleNamespace(dt_s=dt, acceleration_psd=np.full(3, psd),
+                          params=GraphParameters(rate_acceleration_huber=np.inf))
+    factor = rate_acceleration(2, log)
+
+    def error(a, b, c):
+        v = gtsam.Values()
+        for k, x in enumerate((a, b, c)):
+            v.insert(W(k), x)
+        return factor.unwhitenedError(v)
+
+    w = rng.normal(size=(3, 3))
+    values = gtsam.Values()
+    for k in range(3):
+        values.insert(W(k), w[k])
+    H = factor.linearize(values).jacobian()[0] * factor.noiseModel().sigmas()[0]
+    for j, nd in enumerate((numericalDerivative31, numericalDerivative32, numericalDerivative33)):
+        np.testing.assert_allclose(H[:, 3 * j:3 * j + 3], nd(error, *w), rtol=1e-6, atol=1e-8)
+    slope, t = rng.normal(size=3), np.array([0.0, dt[1], dt[1] + dt[2]])
+    np.testing.assert_allclose(error(*(0.1 + np.outer(t, slope))), 0.0, atol=1e-12)
+    # rates whose acceleration walks: sub-steps of h over the two intervals, one axis
+    n_sub, runs = 60, 3000
+    h = np.concatenate([np.full(n_sub, dt[1] / n_sub), np.full(n_sub, dt[2] / n_sub)])
+    accel = np.cumsum(rng.normal(size=(runs, 2 * n_sub)) * np.sqrt(psd * h), axis=1)
+    accel += rng.normal(size=(runs, 1))          # any starting acceleration: no effect
+    rates = np.concatenate([np.zeros((runs, 1)), np.cumsum(accel * h, axis=1)], axis=1)
+    r = np.array([error(*(np.full(3, x) for x in row[[0, n_sub, 2 * n_sub]]))[0]
+                  for row in rates])
+    assert np.std(r) == pytest.approx(factor.noiseModel().sigmas()[0], rel=0.06)
+    huber = rate_acceleration(2, SimpleNamespace(dt_s=dt, acceleration_psd=np.full(3, psd),
+                                                 params=GraphParameters(
+                                                     rate_acceleration_huber=1.5)))
+    assert isinstance(huber.noiseModel(), gtsam.noiseModel.Robust)
+
+
+@pytest.mark.parametrize("name, value", [("rate_acceleration_psd", 0.0),
+                                         ("rate_acceleration_psd", np.inf),
+                                         ("rate_acceleration_psd", "fast"),
+                                         ("rate_acceleration_huber", 0.0),
+                                         ("rate_acceleration_huber", -1.0)])
+def test_rate_acceleration_settings_are_checked(name, value):
+    with pytest.raises(ValueError, match=f"GraphParameters.{name} must be"):
+        GraphParameters(**{name: value})
+
+
+def test_the_slope_prior_smooths_piecewise_linear_rates():
+    """Rates linear in time but for two corners (a roll's onset and its end, 90 deg/s^2 and
+    back, the F-16's kind), 0.5 px uniform noise, 90 frames: with the slope prior
+    (``rate_acceleration_psd``) the smoother's rates are at most 0.8 times the walk's alone
+    RMS on every axis, and still within 3 sigma at 90% of the frames."""
+    from vgraph.datasets.synthetic import make_synthetic_log
+    from vgraph.evaluate import evaluate
+    from vgraph.flow import log_flows
+    from vgraph.results import estimates_to_columns
+
+    def omega(t):
+        roll = np.clip(t - 0.8, 0.0, 0.6) - np.clip(t - 2.0, 0.0, 0.6)   # s: 0 .. 0.6 .. 0
+        return np.array([np.deg2rad(2.0) + np.deg2rad(90.0) * roll,
+                         np.deg2rad(3.0) + np.deg2rad(4.0) * t, np.deg2rad(-1.0 + 0.5 * t)])
+
+    log = make_synthetic_log(n_frames=90, noise_px=0.5, seed=3, omega_body=omega)
+    flows = log_flows(log)
+    rms, within = {}, {}
+    for psd in (None, 0.045):
+        est = SmootherEstimator(rate_acceleration_psd=psd).estimate(flows, log.camera)
+        ev = evaluate(estimates_to_columns(est), log.truth)
+        rms[psd] = np.array([ev[q]["rms"] for q in ("p", "q", "r")])
+        within[psd] = np.array([ev[q]["within_3sigma"] for q in ("p", "q", "r")])
+    print(np.rad2deg(rms[None]), np.rad2deg(rms[0.045]), within[0.045])
+    assert np.all(rms[0.045] < 0.8 * rms[None])
+    assert np.all(within[0.045] >= 0.9)
+
+
 def test_stencil_bends_are_the_stencils_average_minus_the_rates():
     """Zero for rates linear in time (every stencil's average is then the rate at the frame),
     ``dt^2 / 6`` times the second derivative for a quadratic at central frames, and none with

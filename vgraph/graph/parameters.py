@@ -149,6 +149,15 @@ class GraphParameters:
         as a causal run always does. Default False: it halves the noise-free floor and the
         agile entries' p error, but the deconvolution costs q and r 15-20% at 0.5 px.
         docs/tuning.md#the-rates-a-stencil-measures-session-10
+    rate_acceleration_psd : float, "auto" or None
+        The rates' slope prior, rad^2/s^5: each three frames' change of slope under a Huber
+        kernel (:func:`vgraph.graph.priors.rate_acceleration`), and the walk ten times
+        looser; ``auto``: per axis, of greatest marginal likelihood for the log's per-frame
+        J3 rates (:mod:`vgraph.graph.slope_prior`; a causal run: the walk alone); None: the
+        walk alone.
+        docs/tuning.md#the-rates-slope-prior-session-11
+    rate_acceleration_huber : float
+        Its Huber threshold, sigmas (``inf``: Gaussian). Default 1.345.
     """
 
     pixel_noise_px: float | None = None
@@ -176,6 +185,8 @@ class GraphParameters:
     rate_walk_huber: float | None = None
     chord_rotations: bool = True
     stencil_rates: bool = False
+    rate_acceleration_psd: float | str | None = None
+    rate_acceleration_huber: float = 1.345
 
     def __post_init__(self):
         if self.pixel_noise_px is not None and not (np.isfinite(self.pixel_noise_px)
@@ -198,6 +209,14 @@ class GraphParameters:
         if self.rate_walk_huber is not None and not self.rate_walk_huber > 0:  # inf: Gaussian
             raise ValueError(f"GraphParameters.rate_walk_huber must be None or positive, "
                              f"got {self.rate_walk_huber!r}")
+        psd = self.rate_acceleration_psd
+        if psd is not None and psd != "auto" and not (
+                isinstance(psd, (int, float)) and np.isfinite(psd) and psd > 0):
+            raise ValueError(f"GraphParameters.rate_acceleration_psd must be None, 'auto' or "
+                             f"positive and finite, got {psd!r}")
+        if not self.rate_acceleration_huber > 0:  # inf: Gaussian
+            raise ValueError(f"GraphParameters.rate_acceleration_huber must be positive, "
+                             f"got {self.rate_acceleration_huber!r}")
         if not (self.max_wind_sigma_rad > 0):  # inf allowed: never no_parallax
             raise ValueError(f"GraphParameters.max_wind_sigma_rad must be positive, "
                              f"got {self.max_wind_sigma_rad!r}")

@@ -106,6 +106,9 @@ class PreparedLog:
         run) where no stencil is known. Use :meth:`rate_stencil` (the model's, None with
         ``stencil_rates`` off) or :meth:`stencil_average`, which also leave out a stencil
         reaching outside the log (a chunk's inner ends).
+    acceleration_psd : array, shape (3,), or None
+        ``params.rate_acceleration_psd`` resolved per axis, rad^2/s^5
+        (:func:`resolved_acceleration_psd`); None: the rates' walk alone.
     """
 
     frames: list
@@ -122,6 +125,7 @@ class PreparedLog:
     flow_gain: float = None
     ends: tuple = (True, True)
     rate_stencils: tuple = ()
+    acceleration_psd: np.ndarray = None
 
     def _stencil(self, k):
         """Frame ``k``'s ``(offsets, coefficients)`` inside this log, or None."""
@@ -247,14 +251,13 @@ def prepare_log(flows, camera, params, causal=False):
     gains = [f.flow_gain for f in flows if f.flow_gain is not None]
     flow_gain = float(np.median(gains)) if 2 * len(gains) > len(flows) else None
     px_per_flow = pixels_per_flow(focal, dt_nominal, flow_gain)
+    scales = [frame_noise_scale(f.flow.flow_gain, flow_gain, dt_nominal) for f in frames]
     if params.pixel_noise_px is None and causal:
         # The first frame alone would not do: its flow is a one-sided difference, 3.6 times
         # as noisy (docs/tuning.md#graphparameterspixel_noise_px).
         sigma_flow = FALLBACK_PIXEL_NOISE_PX / px_per_flow
     elif params.pixel_noise_px is None:
-        sigma_flow = estimated_flow_noise(frames, px_per_flow, params,
-                                          scales=[frame_noise_scale(f.flow.flow_gain, flow_gain,
-                                                                    dt_nominal) for f in frames])
+        sigma_flow = estimated_flow_noise(frames, px_per_flow, params, scales=scales)
     else:
         sigma_flow = params.pixel_noise_px / px_per_flow
     search = params.valley_search_deg
@@ -270,7 +273,31 @@ def prepare_log(flows, camera, params, causal=False):
     stencils = frame_rate_stencils(flows, t) if not causal else ()
     return PreparedLog(frames, R, dt, focal, sigma_flow, float(search), params,
                        float(chord), flows, [None] * len(frames), float(walk), flow_gain,
-                       (not causal, not causal), stencils)
+                       (not causal, not causal), stencils,
+                       resolved_acceleration_psd(frames, scales, params, causal))
+
+
+def resolved_acceleration_psd(frames, scales, params, causal=False):
+    """``params.rate_acceleration_psd`` per axis (3,), rad^2/s^5, or None (the walk alone).
+
+    ``auto``: :func:`vgraph.graph.slope_prior.acceleration_psd` of the frames' per-frame J3
+    rates (each at its noise ``scales``), an axis it cannot estimate at the grid's loosest;
+    a causal run cannot see the log ahead, and has the walk alone.
+    """
+    psd = params.rate_acceleration_psd
+    if psd is None or (psd == "auto" and causal):
+        return None
+    if psd != "auto":
+        return np.full(3, float(psd))
+    from .priors import ACCELERATION_WALK_LOOSENING
+    from .slope_prior import ACCELERATION_PSD_GRID, acceleration_psd
+
+    omega = np.array([f.j3_guess[0] if f.ok and f.j3_guess is not None else np.full(3, np.nan)
+                      for f in frames], float).reshape(-1, 3)
+    t = np.array([f.t_s for f in frames], float)
+    out = acceleration_psd(t, omega, np.asarray(scales, float),
+                           params.rate_psd * ACCELERATION_WALK_LOOSENING ** 2)
+    return np.where(np.isfinite(out), out, ACCELERATION_PSD_GRID[-1])
 
 
 def frame_rate_stencils(flows, t):

@@ -4,6 +4,13 @@ A walk's step between frames ``dt`` apart has ``sigma = sqrt(psd * dt)``: ``rate
 rates ``W``, ``direction_psd`` for stage one's directions ``T``, ``wind_angle_psd`` for the
 angles ``A``. A chain's first key has a weak prior instead.
 
+With ``rate_acceleration_psd`` the rates are taken as piecewise linear instead: a simulated
+F-16's rates (JSBSim) are linear over most steps, their second differences sparse (kurtosis
+16-21 of the steps; median-based scale 1e-9 to 1e-4 of the mean square), so a Huber-kernel
+prior on each three frames' change of slope (:func:`rate_acceleration`) smooths where the rates
+are linear and gives way at a manoeuvre's corners, as L1 trend filtering does; the walk then
+only keeps every key determined (:data:`ACCELERATION_WALK_LOOSENING`).
+
 At a log's ends the rates' walk alone would pull the end frame to its neighbour's rates, off
 by the angular acceleration times ``dt`` where the end frame's own flow (a one-sided
 difference, 3.6 times a central frame's noise) weighs little; there a second-difference prior
@@ -29,13 +36,21 @@ def chain_start(key, x0, sigma):
 END_WALK_LOOSENING = 10.0
 
 
+#: With the slope prior (``rate_acceleration_psd``) the walk's sigma is this many times looser:
+#: the slope prior carries the smoothness, the walk only ties keys it leaves free.
+ACCELERATION_WALK_LOOSENING = 10.0
+
+
 def rate_walk(k, log, loose=False):
     """``W(k) - W(k-1) ~ N(0, rate_psd dt_k)``, rad/s; with a finite ``log.rate_walk_huber``
     a Huber kernel at that many sigmas, so that a manoeuvre's steps outweigh the walk less;
-    ``loose``: the sigma times :data:`END_WALK_LOOSENING` (a log's end step)."""
+    ``loose``: the sigma times :data:`END_WALK_LOOSENING` (a log's end step); with
+    ``rate_acceleration_psd``, times :data:`ACCELERATION_WALK_LOOSENING`."""
     sigma = np.sqrt(log.params.rate_psd * log.dt_s[k])
     if loose:
         sigma *= END_WALK_LOOSENING
+    if getattr(log, "acceleration_psd", None) is not None:
+        sigma *= ACCELERATION_WALK_LOOSENING
     noise = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
     if np.isfinite(log.rate_walk_huber):
         noise = gtsam.noiseModel.Robust.Create(
@@ -64,6 +79,23 @@ def rate_slope_change(k, log):
     sigma = np.sqrt(log.params.rate_psd * (1.0 / dt_a + 1.0 / dt_b))
     return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(3, sigma),
                               [W(k - 2), W(k - 1), W(k)], partial(_slope_change_error, dt_a, dt_b))
+
+
+def rate_acceleration(k, log):
+    """The slope prior: ``(W(k) - W(k-1)) / dt_k - (W(k-1) - W(k-2)) / dt_{k-1}`` (rad/s^2)
+    with the sigma of an angular acceleration that walks at ``log.acceleration_psd`` (3,),
+    rad^2/s^5, per axis (the change between two steps' mean accelerations: ``psd (dt_{k-1} +
+    dt_k) / 3``), under a Huber kernel at ``rate_acceleration_huber`` sigmas (``inf``:
+    Gaussian)."""
+    dt_a, dt_b = float(log.dt_s[k - 1]), float(log.dt_s[k])
+    p = log.params
+    noise = gtsam.noiseModel.Diagonal.Sigmas(
+        np.sqrt(np.asarray(log.acceleration_psd, float) * (dt_a + dt_b) / 3.0))
+    if np.isfinite(p.rate_acceleration_huber):
+        noise = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Huber.Create(p.rate_acceleration_huber), noise)
+    return gtsam.CustomFactor(noise, [W(k - 2), W(k - 1), W(k)],
+                              partial(_slope_change_error, dt_a, dt_b))
 
 
 def angle_walk(k, log):

@@ -17,7 +17,7 @@ from vgraph.factors import track_factors as tf
 
 from .attitude import attitude_step, gauge_prior, next_attitude
 from .initial import initial_guess, nominal_direction, search_valleys_from_j3
-from .priors import chain_start, direction_walk, rate_slope_change, rate_walk
+from .priors import chain_start, direction_walk, rate_acceleration, rate_slope_change, rate_walk
 
 
 def rates_factors(frame, params, sigma_flow, t_ref, stacked=None, stencil=None):
@@ -124,7 +124,9 @@ class RateStage:
         first, last = log.ends[0] and k == 1, log.ends[1] and k == len(log.frames) - 1
         self._add(graph, chain_start(W(k), omega0, p.initial_rate_sigma) if k == 0
                   else rate_walk(k, log, loose=(first or last) and len(log.frames) >= 3))
-        if (log.ends[0] and k == 2) or (last and k >= 2):
+        if log.acceleration_psd is not None and k >= 2:
+            self._add(graph, rate_acceleration(k, log))
+        elif (log.ends[0] and k == 2) or (last and k >= 2):
             self._add(graph, rate_slope_change(k, log))
         if frame.ok:
             values.insert(T(k), gtsam.Unit3(t0))
