@@ -297,7 +297,9 @@ def posterior_bound(truths, camera, sigma_px, params=None, errors_in_variables=T
     sigma_px : float
         Pixel noise std, px.
     params : vgraph.graph.GraphParameters, optional
-        The smoother's settings (default its defaults).
+        The smoother's settings (default its defaults). The rates' prior is the walk at
+        ``rate_psd`` alone: a slope prior (``rate_acceleration_psd``) is not in the bound, and
+        an estimator with one may go below it.
     errors_in_variables : bool
 
     Returns
