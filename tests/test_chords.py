@@ -174,3 +174,39 @@ def test_chord_factor_jacobians_match_numerical_derivatives():
     S = np.einsum("mij,mj->i", chord.M, d)
     np.testing.assert_allclose(factor.unwhitenedError(values), basis.T @ (S / np.linalg.norm(S)),
                                rtol=1e-12, atol=1e-15)
+
+
+def test_direction_chord_factor_jacobians_match_numerical_derivatives():
+    """Stage one's chord factor over the directions T(i..j) (Unit3, paper camera axes): its
+    Jacobian with respect to each direction's tangent equals gtsam's numerical derivative of the
+    whitened error, and its error is the chord the body directions R t predict."""
+    from gtsam.symbol_shorthand import T
+    from gtsam.utils.numerical_derivative import numericalDerivative11
+
+    from vgraph.graph.chords import Chord, direction_chord_factor
+
+    rng = np.random.default_rng(0)
+    n = 5
+    basis = np.linalg.qr(rng.normal(size=(3, 3)))[0][:, :2]
+    chord = Chord(2, 2 + n - 1, np.cross(basis[:, 0], basis[:, 1]), basis,
+                  np.array([[2e-4, 5e-5], [5e-5, 1e-4]]), rng.normal(size=(n, 3, 3)), np.eye(3),
+                  1e-3, np.eye(3))
+    Rb = gtsam.Rot3.RzRyRx(0.1, -0.4, 0.3).matrix()  # a camera mount
+    factor = direction_chord_factor(chord, Rb)
+    values = gtsam.Values()
+    t = np.array([0.2, 0.1, 1.0]) + rng.normal(scale=0.2, size=(n, 3))
+    for m in range(n):
+        values.insert(T(2 + m), gtsam.Unit3(t[m]))
+    J, _ = factor.linearize(values).jacobian()
+    for m in range(n):
+        def whitened(u, m=m):
+            v = gtsam.Values(values)
+            v.update(T(2 + m), u)
+            return factor.whitenedError(v)
+
+        numerical = numericalDerivative11(whitened, gtsam.Unit3(t[m]))
+        np.testing.assert_allclose(J[:, 2 * m:2 * m + 2], numerical, rtol=1e-6, atol=1e-8)
+    d = (t / np.linalg.norm(t, axis=1, keepdims=True)) @ Rb.T
+    S = np.einsum("mij,mj->i", chord.M, d)
+    np.testing.assert_allclose(factor.unwhitenedError(values), basis.T @ (S / np.linalg.norm(S)),
+                               rtol=1e-12, atol=1e-15)

@@ -285,3 +285,41 @@ def test_the_run_of_unchanged_damped_steps_is_found():
             k += 1
         if lam0 * 10.0 ** (k + 1) <= backends.LM_LAMBDA_MAX:
             assert change(-g / (h + lam0 * 10.0 ** (k + 1)), step) > backends.FLAT_STEP_TOL
+
+
+def test_banded_marginals_match_gtsam_on_a_chain_of_frames():
+    """BandedMarginals == gtsam.Marginals key by key on a chain of 40 frames (a vector and a
+    rotation key each; priors, steps, and factors over up to 5 frames as the chords'): the
+    block-tridiagonal recursion over frame-ordered blocks is exact; a key no factor touches is
+    refused (then the backend uses GTSAM)."""
+    from gtsam.symbol_shorthand import W
+
+    from vgraph.graph.backends import BandedMarginals
+
+    rng = np.random.default_rng(0)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    K = 40
+    for k in range(K):
+        values.insert(W(k), rng.normal(size=3))
+        values.insert(R(k), gtsam.Rot3.Expmap(rng.normal(size=3) * 0.3))
+        graph.add(gtsam.PriorFactorVector(W(k), rng.normal(size=3),
+                                          gtsam.noiseModel.Isotropic.Sigma(3, 2.0)))
+        if k:
+            graph.add(gtsam.BetweenFactorVector(W(k - 1), W(k), np.zeros(3),
+                                                gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
+            graph.add(gtsam.BetweenFactorRot3(R(k - 1), R(k), gtsam.Rot3.Rz(0.1),
+                                              gtsam.noiseModel.Isotropic.Sigma(3, 1e-3)))
+        if k >= 4:  # a long-baseline link, as a chord's rotation: frames k - 4 .. k
+            graph.add(gtsam.BetweenFactorRot3(R(k - 4), R(k), gtsam.Rot3.Rz(0.4),
+                                              gtsam.noiseModel.Isotropic.Sigma(3, 1e-4)))
+    graph.add(gtsam.PriorFactorRot3(R(0), gtsam.Rot3(), gtsam.noiseModel.Isotropic.Sigma(3, 0.01)))
+    linear = graph.linearize(values)
+    ours, theirs = BandedMarginals(linear, values), gtsam.Marginals(linear, values)
+    assert ours.positive_definite and len(ours._bounds) == 10  # blocks of 4 frames
+    for k in range(K):
+        for key in (W(k), R(k)):
+            np.testing.assert_allclose(ours.marginalCovariance(key),
+                                       theirs.marginalCovariance(key), rtol=1e-8, atol=1e-14)
+    free = gtsam.Values(values)
+    free.insert(X(0), np.zeros(3))
+    assert not BandedMarginals(linear, free).positive_definite

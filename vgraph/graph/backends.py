@@ -389,9 +389,12 @@ class BatchBackend:
             estimate = self.estimate()
             linear = self.graph.linearize(estimate)
             try:
-                self._marginals = (DenseMarginals(linear, estimate)
-                                   if estimate.dim() <= DENSE_MARGINALS_MAX_DIM
-                                   else gtsam.Marginals(linear, estimate))
+                if estimate.dim() <= DENSE_MARGINALS_MAX_DIM:
+                    self._marginals = DenseMarginals(linear, estimate)
+                else:
+                    banded = BandedMarginals(linear, estimate)
+                    self._marginals = (banded if banded.positive_definite
+                                       else gtsam.Marginals(linear, estimate))
             except RuntimeError:
                 self._marginals = stiff_marginals(linear, estimate)
         return covariance(self._marginals.marginalCovariance if self._marginals else None,
@@ -483,6 +486,107 @@ class DenseMarginals:
         if self._scale is not None:  # info = D A D: info^-1 = D^-1 A^-1 D^-1
             cols = cols / self._scale[s]
         return cols.T @ cols
+
+
+#: :class:`BandedMarginals` serves a graph only if its blocks (frames spanned by one factor)
+#: hold at most this share of its dimensions; wider, ``gtsam.Marginals``.
+BANDED_MAX_BLOCK_SHARE = 0.5
+
+
+class BandedMarginals:
+    """Every key's marginal covariance of a graph whose factors each span a few consecutive
+    frames, ``marginalCovariance(key)`` as ``gtsam.Marginals`` gives it.
+
+    The keys are ordered by frame (a key's symbol index) and cut into blocks of as many frames
+    as the widest factor spans, so the information matrix is block tridiagonal; its diagonal
+    blocks' inverses come from the forward Schur complements and the backward recursion of a
+    Rauch-Tung-Striebel smoother, ``(n / b) * b^3`` flops for blocks of ``b`` dimensions,
+    instead of a dense inverse's ``n^3`` or GTSAM's per-key shortcuts through wide cliques
+    (the attitude pass's chord factors span 46 frames: ~30 ms per key). The information is
+    Jacobi-scaled first (as :func:`stiff_marginals`). ``positive_definite`` False where the
+    graph is not so banded (:data:`BANDED_MAX_BLOCK_SHARE`), a key has no factor, or a block
+    is not positive definite: then use ``gtsam.Marginals``. Holds the dense information while
+    it is built (8 n^2 bytes: 185 MB at 4,800 dimensions).
+    """
+
+    def __init__(self, linear, values):
+        self._sigma = None
+        dims = _dims(values)
+        frame_of = {key: gtsam.Symbol(key).index() for key, _ in dims}
+        dims.sort(key=lambda kd: (frame_of[kd[0]], kd[0]))
+        ordering, self._slices, frames, at = gtsam.Ordering(), {}, [], 0
+        for key, dim in dims:
+            ordering.push_back(key)
+            self._slices[key] = slice(at, at + dim)
+            frames.extend([frame_of[key]] * dim)
+            at += dim
+        info, _ = linear.hessian(ordering)
+        if info.shape != (at, at):
+            return
+        frames = np.asarray(frames)
+        rows, cols = np.nonzero(info)
+        span = int(np.max(np.abs(frames[rows] - frames[cols]))) if len(rows) else 0
+        del rows, cols
+        block = frames // max(1, span)  # frames within ``span`` lie in adjacent blocks
+        edges = np.flatnonzero(np.diff(block)) + 1
+        bounds = list(zip(np.r_[0, edges], np.r_[edges, at]))
+        if max(b - a for a, b in bounds) > BANDED_MAX_BLOCK_SHARE * at:
+            return
+        info = 0.5 * (info + info.T)
+        d = np.sqrt(np.diag(info))
+        if not np.all(d > 0):
+            return
+        info /= d[:, None]
+        info /= d[None, :]
+        try:
+            self._sigma = _block_tridiagonal_diagonal_inverse(info, bounds)
+        except np.linalg.LinAlgError:
+            return
+        self._bounds, self._scale = bounds, d
+        self._block_of = np.searchsorted(np.r_[edges, at], np.arange(at), side="right")
+
+    @property
+    def positive_definite(self):
+        """Whether the covariances exist."""
+        return self._sigma is not None
+
+    def marginalCovariance(self, key):
+        if self._sigma is None:
+            raise RuntimeError("information matrix not positive definite")
+        s = self._slices[key]
+        b = self._block_of[s.start]
+        a = self._bounds[b][0]
+        block = self._sigma[b][s.start - a:s.stop - a, s.start - a:s.stop - a]
+        d = self._scale[s]
+        return block / d[:, None] / d[None, :]
+
+
+def _block_tridiagonal_diagonal_inverse(info, bounds):
+    """The diagonal blocks of ``info^-1`` for a symmetric positive definite ``info`` that is
+    block tridiagonal over the index ranges ``bounds`` ((start, stop) per block, in order):
+    forward Schur complements ``S_i = A_i - B_i S_{i-1}^-1 B_i^T`` (``B_i`` the block below
+    the diagonal), then ``Sigma_i = S_i^-1 + G_i Sigma_{i+1} G_i^T`` with
+    ``G_i = S_i^-1 B_{i+1}^T``. LinAlgError if a complement is not positive definite."""
+    n = len(bounds)
+    S_inv, gains = [], []
+    prev = None
+    for i, (a, b) in enumerate(bounds):
+        A = info[a:b, a:b].copy()
+        if prev is not None:
+            pa, pb = bounds[i - 1]
+            B = info[a:b, pa:pb]
+            A -= B @ prev @ B.T
+        L = np.linalg.cholesky(A)
+        L_inv = np.linalg.inv(L)
+        prev = L_inv.T @ L_inv
+        S_inv.append(prev)
+    sigma = [None] * n
+    sigma[-1] = S_inv[-1]
+    for i in range(n - 2, -1, -1):
+        (a, b), (na, nb) = bounds[i], bounds[i + 1]
+        G = S_inv[i] @ info[na:nb, a:b].T  # S_i^-1 B_{i+1}^T
+        sigma[i] = S_inv[i] + G @ (sigma[i + 1] @ G.T)
+    return sigma
 
 
 class ISAM2Backend:

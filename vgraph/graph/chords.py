@@ -11,7 +11,9 @@ frame's instantaneous parallax is below the noise (a scene kilometres away). Per
    rotation marginalised out;
 3. a factor over stage two's angle keys ``A(i..j)``: the chord the angles predict (the
    trapezoid sum of the body velocity directions, turned by the attitudes between) against the
-   measured one.
+   measured one; and the same over stage one's directions ``T(i..j)``
+   (:func:`direction_chord_factor`, in its attitude pass), which a frame's flow alone leaves
+   trading with the pitch and yaw rates.
 
 Speed is taken constant over a pair (its changes only reweigh the sum slightly). Each track
 observation serves two pairs (as ``i`` and as ``j``), so each chord's covariance is doubled.
@@ -21,7 +23,7 @@ from functools import partial
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import A
+from gtsam.symbol_shorthand import A, T
 
 from vgraph.factors import track_factors as tf
 from vgraph.factors.gtsam_factors import robust_weights
@@ -429,6 +431,23 @@ def chords_residuals(chords, flows):
     return [(ids, zc) for (ids, _, _), zc in zip(pieces, z)]
 
 
+def _predicted_chord(chord, d, Hd=None):
+    """The chord that body velocity directions predict, against the measured one.
+
+    ``d`` (j - i + 1, 3): each frame's unit body velocity direction; ``Hd`` (j - i + 1, 3, n) or
+    None: their derivatives with respect to a frame's ``n`` tangent coordinates. Returns the
+    predicted unit chord in the measured chord's tangent basis (2,) and its Jacobians
+    (j - i + 1, 2, n) (None without ``Hd``)."""
+    S = np.einsum("mij,mj->i", chord.M, d)
+    s = np.linalg.norm(S)
+    c = S / s
+    J = None
+    if Hd is not None:
+        P = chord.basis.T @ (np.eye(3) - np.outer(c, c)) / s  # (2, 3)
+        J = np.einsum("ai,mij,mjb->mab", P, chord.M, Hd)
+    return chord.basis.T @ c, J
+
+
 def _chord_error(chord, keys, this, values, H):
     ab = np.array([values.atVector(key) for key in keys])  # (n, 2)
     ca, sa, cb, sb = np.cos(ab[:, 0]), np.sin(ab[:, 0]), np.cos(ab[:, 1]), np.sin(ab[:, 1])
@@ -437,18 +456,16 @@ def _chord_error(chord, keys, this, values, H):
     # np.column_stack's checks cost more than the arithmetic at 46 frames)
     d = np.empty((n, 3))
     d[:, 0], d[:, 1], d[:, 2] = ca * cb, sb, sa * cb
-    S = np.einsum("mij,mj->i", chord.M, d)
-    s = np.linalg.norm(S)
-    c = S / s
+    Hd = None
     if H is not None:
-        P = chord.basis.T @ (np.eye(3) - np.outer(c, c)) / s  # (2, 3)
         Hd = np.zeros((n, 3, 2))  # d d / d (alpha, beta) per frame
         Hd[:, 0, 0], Hd[:, 2, 0] = -sa * cb, ca * cb
         Hd[:, 0, 1], Hd[:, 1, 1], Hd[:, 2, 1] = -ca * sb, cb, -sa * sb
-        J = np.einsum("ai,mij,mjb->mab", P, chord.M, Hd)
+    e, J = _predicted_chord(chord, d, Hd)
+    if H is not None:
         for m in range(n):
             H[m] = J[m]  # GTSAM copies it into a column-major matrix
-    return chord.basis.T @ c
+    return e
 
 
 def chord_factor(chord):
@@ -457,3 +474,63 @@ def chord_factor(chord):
     keys = [A(m) for m in range(chord.i, chord.j + 1)]
     return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Covariance(chord.cov), keys,
                               partial(_chord_error, chord, keys))
+
+
+def _direction_chord_error(chord, keys, R_body_paper, this, values, H):
+    n = len(keys)
+    t = np.empty((n, 3))
+    Ht = np.empty((n, 3, 2))  # d t / d (Unit3 tangent) per frame
+    for m, key in enumerate(keys):
+        h = np.zeros((3, 2), order="F")
+        t[m] = values.atUnit3(key).point3(h)
+        Ht[m] = h
+    e, J = _predicted_chord(chord, t @ R_body_paper.T,
+                            None if H is None else np.matmul(R_body_paper, Ht))
+    if H is not None:
+        for m in range(n):
+            H[m] = J[m]
+    return e
+
+
+def direction_chord_factor(chord, R_body_paper):
+    """Factor over stage one's directions ``T(i) .. T(j)`` (``Unit3``, paper camera axes): the
+    chord they predict (as :func:`chord_factor` from the angles), in the measured chord's
+    tangent basis (2,), with the measured covariance. A chord sees the parallax of a second or
+    more, which a frame's flow lacks; without it the directions wander by a degree over a
+    second, and the rates with them (docs/tuning.md#chord-directions-in-stage-one-session-11)."""
+    keys = [T(m) for m in range(chord.i, chord.j + 1)]
+    return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Covariance(chord.cov), keys,
+                              partial(_direction_chord_error, chord, keys,
+                                      np.asarray(R_body_paper, dtype=float)))
+
+
+#: A chord's measured direction is unexplained by stage one's directions when its chi^2 (2 dof)
+#: exceeds this (the 0.999 quantile).
+UNEXPLAINED_DIRECTION_CHI2 = 13.82
+
+
+def unexplained_directions(chords, directions, R_body_paper):
+    """Chords whose measured direction stage one's directions miss (chi^2 above
+    :data:`UNEXPLAINED_DIRECTION_CHI2`): pairs where the chords' directions will move them.
+
+    Parameters
+    ----------
+    chords : iterable of Chord
+    directions : sequence of (3,) arrays or None
+        Stage one's unit translation direction per frame, paper camera axes (None: no features).
+    R_body_paper : array, shape (3, 3)
+
+    Returns
+    -------
+    list of Chord
+    """
+    Rb = np.asarray(R_body_paper, dtype=float)
+    out = []
+    for c in chords:
+        ts = directions[c.i:c.j + 1]
+        if any(t is None for t in ts):
+            continue
+        e, _ = _predicted_chord(c, np.asarray(ts, dtype=float) @ Rb.T)
+        if e @ np.linalg.solve(c.cov, e) > UNEXPLAINED_DIRECTION_CHI2:
+            out.append(c)
+    return out

@@ -21,7 +21,8 @@ from vgraph.results import FrameEstimate, Status
 
 from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
 from .attitude import relative_rotation_factor, unexplained_frames
-from .chords import chord_factor, measure_chord, measure_chords
+from .chords import (chord_factor, direction_chord_factor, measure_chord, measure_chords,
+                     unexplained_directions)
 from .consistency import frame_disagreement, largest, offline_disagreement, widened
 from .noise import CausalFlowNoise
 from .parameters import (NOISE_WARMUP_S, SCREENING_PASSES, SCREENING_SETTLED,
@@ -206,13 +207,21 @@ class TwoStageRun:
                 for j, chord in self.chords_between(lag, rates, sigma_flow).items()}
 
     def rotation_factors(self):
-        """``{j: [relative-rotation factor]}`` of the chords measured so far (each pair's
-        rotation, for stage one: :mod:`vgraph.graph.attitude`), or None if
-        ``chord_rotations`` is off or there are none."""
-        if not (self.log.params.chord_rotations and self.chords):
+        """``{j: factors}`` of the chords measured so far, for stage one's attitude pass (each
+        pair's relative rotation, :mod:`vgraph.graph.attitude`, with ``chord_rotations``; its
+        direction over the pair's ``T`` keys, :func:`~vgraph.graph.chords.direction_chord_factor`,
+        with ``chord_directions``, where every frame of the pair has one), or None if both are
+        off or there are no chords."""
+        p, log = self.log.params, self.log
+        if not ((p.chord_rotations or p.chord_directions) and self.chords):
             return None
-        return {j: [relative_rotation_factor(c, self.log.R_body_paper)]
-                for j, c in self.chords.items()}
+        out = {}
+        for j, c in self.chords.items():
+            factors = [relative_rotation_factor(c, log.R_body_paper)] if p.chord_rotations else []
+            if p.chord_directions and all(log.frames[m].ok for m in range(c.i, c.j + 1)):
+                factors.append(direction_chord_factor(c, log.R_body_paper))
+            out[j] = factors
+        return out
 
     def report(self, k, omega_body, rate_cov, t_cam, sigma_flow, omega_measured=None):
         """Frame ``k``'s FrameEstimate from the angle backend's current estimate; ``t_cam``,
@@ -308,8 +317,8 @@ class GraphEstimator:
     def _run(self, log, progress, reported=None):
         """The offline skeleton: stage one over every frame; the track screening (stage one
         again without the inconsistent tracks, until the set of them settles); with chords,
-        stage one again with their measured rotations (:mod:`vgraph.graph.attitude`); stage
-        two. The FrameEstimates of the frames ``reported`` (a range; default all), in order:
+        stage one again with their measured rotations (:mod:`vgraph.graph.attitude`) and
+        directions; stage two. The FrameEstimates of the frames ``reported`` (a range; default all), in order:
         a chunk of a long log reports its middle alone (:mod:`vgraph.graph.chunked`)."""
         K, sigma = len(log.frames), log.sigma_flow
         run, rates = self._rates(log, progress, "rates")
@@ -329,11 +338,9 @@ class GraphEstimator:
             chords = run.chords_ending(rates, sigma)
         # The chords of the screened tracks: a drifting track would bend their rotations.
         rotations = run.rotation_factors()
-        if rotations is not None and unexplained_frames(
-                run.chords.values(), np.array([r[0] for r in rates]),
-                np.array([f.t_s for f in log.frames]), log.R_body_paper):
-            # Stage one again with the chords' rotations, every frame from where it was. The
-            # rotations carry whole stretches out of a weak-parallax valley, slowly (a few
+        if rotations is not None and self._chords_unexplained(log, run, rates):
+            # Stage one again with the chords' rotations and directions, every frame from where
+            # it was. The rotations carry whole stretches out of a weak-parallax valley, slowly (a few
             # tens of cost units per step): the stopping gain asked is one frame's.
             run, rates = self._rates(log, progress, "rates (long baseline)",
                                      warm=[(r[0], r[1]) for r in rates], keep=[True] * K,
@@ -356,6 +363,19 @@ class GraphEstimator:
                                        seen[k][0], rates[k][1], (est.alpha, est.beta))
             out.append(est if off is None else widened(est, off))
         return out
+
+    @staticmethod
+    def _chords_unexplained(log, run, rates):
+        """Whether stage one's ``rates`` (per frame ``(omega_body, t_cam, ...)``) miss a chord's
+        measured rotation or direction (whichever the attitude pass takes): whether that pass
+        would move them."""
+        p, chords = log.params, run.chords.values()
+        if p.chord_rotations and unexplained_frames(
+                chords, np.array([r[0] for r in rates]),
+                np.array([f.t_s for f in log.frames]), log.R_body_paper):
+            return True
+        return bool(p.chord_directions and unexplained_directions(
+            chords, [r[1] for r in rates], log.R_body_paper))
 
     def _rates(self, log, progress, stage, warm=None, keep=None, rotations=None, moving=None):
         """``(run, rates)``: a new run with stage one over every frame of ``log``, and each

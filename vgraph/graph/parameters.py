@@ -140,6 +140,12 @@ class GraphParameters:
         With chords: stage one is solved once more with attitude keys, each chord's measured
         relative rotation tying the rates' integral over the pair (:mod:`vgraph.graph.attitude`).
         Default True. docs/tuning.md#attitude-in-stage-one
+    chord_directions : bool
+        With chords: that pass (run with ``chord_rotations`` off too) also ties stage one's
+        directions ``T(i..j)`` to each chord's measured direction
+        (:func:`vgraph.graph.chords.direction_chord_factor`): a frame's flow barely tells the
+        FOE from pitch and yaw rate, so without them a slow FOE error of a degree carries q and
+        r with it. Default True. docs/tuning.md#chord-directions-in-stage-one-session-11
     stencil_rates : bool
         Offline: a frame's Eq. 38 factor is evaluated at the rates its flow's difference
         measures, the stencil's average of the rate keys it spans
@@ -175,6 +181,7 @@ class GraphParameters:
     chord_lag_s: float | None = None
     rate_walk_huber: float | None = None
     chord_rotations: bool = True
+    chord_directions: bool = True
     stencil_rates: bool = False
 
     def __post_init__(self):
