@@ -210,3 +210,16 @@ def test_direction_chord_factor_jacobians_match_numerical_derivatives():
     S = np.einsum("mij,mj->i", chord.M, d)
     np.testing.assert_allclose(factor.unwhitenedError(values), basis.T @ (S / np.linalg.norm(S)),
                                rtol=1e-12, atol=1e-15)
+
+
+def test_unit3_bases_are_gtsams():
+    """The tangent bases computed in numpy equal ``gtsam.Unit3.basis()`` bit for bit, ties of the
+    smallest component included: the direction chord factor's Jacobians rely on it."""
+    from vgraph.graph.chords import unit3_bases
+
+    rng = np.random.default_rng(0)
+    p = np.vstack([rng.normal(size=(500, 3)), [[1, 1, 1], [0, 0, 1], [1, 0, 0], [0, 1, 0],
+                                                [1, 1, 0], [0, -1, 1], [-1, 0, 1]]])
+    units = [gtsam.Unit3(x) for x in p]
+    ours = unit3_bases(np.array([u.point3() for u in units]))
+    np.testing.assert_array_equal(ours, np.array([u.basis() for u in units]))

@@ -476,18 +476,29 @@ def chord_factor(chord):
                               partial(_chord_error, chord, keys))
 
 
+def unit3_bases(p):
+    """GTSAM's ``Unit3.basis()`` of many unit vectors ``p`` (n, 3) at once, shape (n, 3, 2): the
+    first column ``p x axis`` normalised (``axis`` the unit axis of ``p``'s smallest
+    magnitude, ties to the earlier), the second ``p`` cross the first. The tangent a ``Unit3``
+    key retracts along: ``d point3 / d tangent``."""
+    a = np.abs(p)
+    x = (a[:, 0] <= a[:, 1]) & (a[:, 0] <= a[:, 2])
+    y = ~x & (a[:, 1] <= a[:, 2])
+    axis = np.zeros_like(p)
+    axis[x, 0], axis[y, 1], axis[~x & ~y, 2] = 1.0, 1.0, 1.0
+    b1 = np.cross(p, axis)
+    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+    return np.stack([b1, np.cross(p, b1)], axis=2)
+
+
 def _direction_chord_error(chord, keys, R_body_paper, this, values, H):
-    n = len(keys)
-    t = np.empty((n, 3))
-    Ht = np.empty((n, 3, 2))  # d t / d (Unit3 tangent) per frame
-    for m, key in enumerate(keys):
-        h = np.zeros((3, 2), order="F")
-        t[m] = values.atUnit3(key).point3(h)
-        Ht[m] = h
+    # one read per key and the tangent bases in numpy: a pair spans 46 keys, and GTSAM's
+    # point3(H) per key cost most of the factor
+    t = np.array([values.atUnit3(key).point3() for key in keys])
     e, J = _predicted_chord(chord, t @ R_body_paper.T,
-                            None if H is None else np.matmul(R_body_paper, Ht))
+                            None if H is None else np.matmul(R_body_paper, unit3_bases(t)))
     if H is not None:
-        for m in range(n):
+        for m in range(len(keys)):
             H[m] = J[m]
     return e
 
