@@ -80,7 +80,8 @@ def test_chord_rotations_tighten_the_rates_on_a_far_scene(far_log):
     flows = log_flows(log)
     result = {}
     for rotations in (False, True):
-        params = GraphParameters(chord_lag_s=1.0, chord_rotations=rotations)
+        params = GraphParameters(chord_lag_s=1.0, chord_rotations=rotations,
+                                 chord_directions=False)  # the rotations alone
         est = SmootherEstimator(params).estimate(flows, log.camera)
         result[rotations] = evaluate(estimates_to_columns(est), log.truth)
     off, on = result[False], result[True]
@@ -92,3 +93,55 @@ def test_chord_rotations_tighten_the_rates_on_a_far_scene(far_log):
     assert rms[True][0] < 1.3 * rms[False][0] and rms[True][2] < 1.1 * rms[False][2], rms
     assert on["q"]["within_3sigma"] > off["q"]["within_3sigma"]
     assert off["n_frames"] == on["n_frames"] == 91
+
+
+def test_chord_motion_factor_jacobians_and_error():
+    """The joint chord factor over R(i), R(j), T(i..j): its Jacobians equal gtsam's numerical
+    derivatives of the whitened error, its rotation rows are BetweenFactorRot3's error and its
+    direction rows the chord the directions predict; its covariance is the pair's joint one."""
+    from gtsam.symbol_shorthand import T
+    from gtsam.utils.numerical_derivative import numericalDerivative11
+
+    from vgraph.graph.attitude import chord_motion_factor
+    from vgraph.graph.chords import direction_chord_factor
+
+    rng = np.random.default_rng(0)
+    n, i = 4, 3
+    basis = np.linalg.qr(rng.normal(size=(3, 3)))[0][:, :2]
+    A = rng.normal(size=(5, 5)) * 1e-3
+    C = A @ A.T + 1e-8 * np.eye(5)
+    Rb = gtsam.Rot3.RzRyRx(0.1, -0.4, 0.3).matrix()
+    Q = gtsam.Rot3.Expmap(rng.normal(size=3) * 0.2).matrix()
+    chord = Chord(i, i + n - 1, np.cross(basis[:, 0], basis[:, 1]), basis, C[3:, 3:],
+                  rng.normal(size=(n, 3, 3)), Q, 1e-3, C[:3, :3], C[:3, 3:])
+    factor = chord_motion_factor(chord, Rb)
+    values = gtsam.Values()
+    values.insert(RKEY(i), gtsam.Rot3.Expmap(rng.normal(size=3)))
+    values.insert(RKEY(i + n - 1), gtsam.Rot3.Expmap(rng.normal(size=3)))
+    t = np.array([0.2, 0.1, 1.0]) + rng.normal(scale=0.2, size=(n, 3))
+    for m in range(n):
+        values.insert(T(i + m), gtsam.Unit3(t[m]))
+    keys = [RKEY(i), RKEY(i + n - 1)] + [T(i + m) for m in range(n)]
+    J, _ = factor.linearize(values).jacobian()
+    col = 0
+    for key in keys:
+        is_rot = key in (RKEY(i), RKEY(i + n - 1))
+        x0 = values.atRot3(key) if is_rot else values.atUnit3(key)
+
+        def whitened(x, key=key):
+            v = gtsam.Values(values)
+            v.update(key, x)
+            return factor.whitenedError(v)
+
+        d = 3 if is_rot else 2
+        np.testing.assert_allclose(J[:, col:col + d], numericalDerivative11(whitened, x0),
+                                   rtol=1e-5, atol=1e-7)
+        col += d
+    between = relative_rotation_factor(chord, Rb)
+    e = factor.unwhitenedError(values)
+    np.testing.assert_allclose(e[:3], between.unwhitenedError(values), rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(e[3:], direction_chord_factor(chord, Rb).unwhitenedError(values),
+                               rtol=1e-12, atol=1e-15)
+    cov = np.linalg.inv(factor.noiseModel().R().T @ factor.noiseModel().R())
+    np.testing.assert_allclose(cov[3:, 3:], C[3:, 3:], rtol=1e-8)
+    np.testing.assert_allclose(cov[:3, 3:], Rb @ C[:3, 3:], rtol=1e-8, atol=1e-14)

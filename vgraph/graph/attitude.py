@@ -14,14 +14,16 @@ Factors:
 * :func:`relative_rotation_factor`: ``R(i)^T R(j)`` against a chord's measured rotation
   (``gtsam.BetweenFactorRot3``, in C++).
 """
+from functools import partial
+
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import R as RKEY
-from gtsam.symbol_shorthand import W
+from gtsam.symbol_shorthand import T, W
 
 from vgraph.factors import track_factors as tf
 
-from .chords import attitude_chains
+from .chords import _predicted_chord, attitude_chains, unit3_bases
 
 #: Sigma of the first attitude's prior, rad: it only fixes the gauge (nothing else sees it).
 GAUGE_SIGMA_RAD = 1e-3
@@ -65,6 +67,53 @@ def relative_rotation_factor(chord, R_body_paper):
     cov = Rb @ chord.cov_Q @ Rb.T  # right perturbation: camera j axes -> body j axes
     return gtsam.BetweenFactorRot3(RKEY(chord.i), RKEY(chord.j), measured,
                                    gtsam.noiseModel.Gaussian.Covariance(0.5 * (cov + cov.T)))
+
+
+def _chord_motion_error(chord, keys, Rb, measured_T, this, values, H):
+    rel = values.atRot3(keys[0]).between(values.atRot3(keys[1])).matrix()
+    H_log = np.zeros((3, 3), order="F")
+    e_rot = gtsam.Rot3.Logmap(gtsam.Rot3(measured_T @ rel), H_log)
+    t = np.array([values.atUnit3(key).point3() for key in keys[2:]])
+    e_dir, J = _predicted_chord(chord, t @ Rb.T,
+                                None if H is None else np.matmul(Rb, unit3_bases(t)))
+    if H is not None:
+        # right perturbations: R_j's enters through Logmap's derivative, R_i's turned into R_j's
+        H[0] = np.vstack([-H_log @ rel.T, np.zeros((2, 3))])
+        H[1] = np.vstack([H_log, np.zeros((2, 3))])
+        for m in range(len(keys) - 2):
+            H[2 + m] = np.vstack([np.zeros((3, 2)), J[m]])
+    return np.concatenate([e_rot, e_dir])
+
+
+def chord_motion_factor(chord, R_body_paper):
+    """A chord's rotation and direction together: over ``R(i)``, ``R(j)`` and stage one's
+    directions ``T(i) .. T(j)``, the error ``[Logmap(measured^T R(i)^T R(j)), the chord the
+    directions predict in the measured chord's basis]`` (5,) with the pair solve's joint
+    covariance (``cov_Q``, ``cov_cross``, ``cov``; the rotation part in body axes, as
+    :func:`relative_rotation_factor`). At weak parallax a chord's rotation and direction
+    errors are strongly correlated; two factors, each with its marginal, would let both pull
+    the rates (docs/tuning.md#chord-directions-in-stage-one-session-11).
+
+    Parameters
+    ----------
+    chord : vgraph.graph.chords.Chord
+        With ``cov_cross``.
+    R_body_paper : array, shape (3, 3)
+
+    Returns
+    -------
+    gtsam.CustomFactor
+    """
+    Rb = np.asarray(R_body_paper, float)
+    cov = np.zeros((5, 5))
+    cov[:3, :3] = Rb @ chord.cov_Q @ Rb.T
+    cov[:3, 3:] = Rb @ chord.cov_cross
+    cov[3:, :3] = cov[:3, 3:].T
+    cov[3:, 3:] = chord.cov
+    measured_T = (Rb @ chord.Q @ Rb.T).T
+    keys = [RKEY(chord.i), RKEY(chord.j)] + [T(m) for m in range(chord.i, chord.j + 1)]
+    return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Covariance(0.5 * (cov + cov.T)), keys,
+                              partial(_chord_motion_error, chord, keys, Rb, measured_T))
 
 
 def next_attitude(R_prev, omega_prev, omega, dt):

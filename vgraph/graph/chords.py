@@ -116,7 +116,7 @@ def pair_chord(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
         Its covariance with the chord marginalised out (camera j axes), rad^2: the pair's
         relative rotation as a measurement free of the rates.
     """
-    return pair_chords([m_i], [m_j], [Q], [c0], sigma_bearing, kernel, k)[0]
+    return pair_chords([m_i], [m_j], [Q], [c0], sigma_bearing, kernel, k)[0][:4]
 
 
 def _expmaps(v):
@@ -162,8 +162,9 @@ def pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
 
     Returns
     -------
-    list of (c, cov, delta, cov_delta)
-        Per pair, as :func:`pair_chord`.
+    list of (c, cov, delta, cov_delta, cov_cross)
+        Per pair, as :func:`pair_chord`, and the covariance of the rotation correction (3)
+        with the chord (2), shape (3, 2).
     """
     P = len(m_i)
     if P == 0:
@@ -232,7 +233,7 @@ def pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
         except np.linalg.LinAlgError:
             C = np.full((5, 5), np.nan)
         # the last step moved c: express the covariance in the basis at c (first order: the same)
-        out.append((c[p], C[3:, 3:], delta[p], C[:3, :3]))
+        out.append((c[p], C[3:, 3:], delta[p], C[:3, :3], C[:3, 3:]))
     return out
 
 
@@ -247,7 +248,11 @@ class Chord:
     covariance (right perturbation, camera j axes, rad^2; inflated as ``cov``);
     ``sigma_bearing``: ray noise, rad. ``Q`` and ``sigma_bearing`` let a track's rays be tested
     against the chord (:func:`chord_residuals`); ``Q`` and ``cov_Q`` constrain stage one's rates
-    (:func:`vgraph.graph.attitude.relative_rotation_factor`).
+    (:func:`vgraph.graph.attitude.relative_rotation_factor`); ``cov_cross`` (3, 2), the
+    covariance of that rotation (as ``cov_Q``) with the chord (as ``cov``), or None: at weak
+    parallax the two are strongly correlated (a pitch of the rotation passes for a tilt of
+    the chord), and stage one takes them together
+    (:func:`vgraph.graph.attitude.chord_motion_factor`).
     """
 
     i: int
@@ -259,6 +264,7 @@ class Chord:
     Q: np.ndarray
     sigma_bearing: float
     cov_Q: np.ndarray
+    cov_cross: np.ndarray = None
 
 
 def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
@@ -331,7 +337,7 @@ def measure_chords(frames, R_body_paper, omegas, pairs, sigma_bearing, kernel, k
         if setup is None:
             out.append(None)
             continue
-        c, cov, delta, cov_delta = next(solved)
+        c, cov, delta, cov_delta, cov_cross = next(solved)
         if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(cov_delta))):
             out.append(None)
             continue
@@ -343,7 +349,7 @@ def measure_chords(frames, R_body_paper, omegas, pairs, sigma_bearing, kernel, k
         w = np.concatenate([[0.5 * dts[0]], 0.5 * (dts[:-1] + dts[1:]), [0.5 * dts[-1]]])
         out.append(Chord(i, j, c, tangent_basis(c), REUSE_INFLATION * cov,
                          w[:, None, None] * (Q @ R.T), Q[-1], float(sigma_bearing),
-                         REUSE_INFLATION * cov_delta))
+                         REUSE_INFLATION * cov_delta, REUSE_INFLATION * cov_cross))
     return out
 
 

@@ -20,7 +20,7 @@ from tqdm import tqdm
 from vgraph.results import FrameEstimate, Status
 
 from .backends import BatchBackend, FixedLagBackend, ISAM2Backend
-from .attitude import relative_rotation_factor, unexplained_frames
+from .attitude import chord_motion_factor, relative_rotation_factor, unexplained_frames
 from .chords import (chord_factor, direction_chord_factor, measure_chord, measure_chords,
                      unexplained_directions)
 from .consistency import frame_disagreement, largest, offline_disagreement, widened
@@ -210,17 +210,22 @@ class TwoStageRun:
         """``{j: factors}`` of the chords measured so far, for stage one's attitude pass (each
         pair's relative rotation, :mod:`vgraph.graph.attitude`, with ``chord_rotations``; its
         direction over the pair's ``T`` keys, :func:`~vgraph.graph.chords.direction_chord_factor`,
-        with ``chord_directions``, where every frame of the pair has one), or None if both are
-        off or there are no chords."""
+        with ``chord_directions``, where every frame of the pair has one; with both, one
+        :func:`~vgraph.graph.attitude.chord_motion_factor` with their joint covariance), or
+        None if both are off or there are no chords."""
         p, log = self.log.params, self.log
         if not ((p.chord_rotations or p.chord_directions) and self.chords):
             return None
         out = {}
         for j, c in self.chords.items():
-            factors = [relative_rotation_factor(c, log.R_body_paper)] if p.chord_rotations else []
-            if p.chord_directions and all(log.frames[m].ok for m in range(c.i, c.j + 1)):
-                factors.append(direction_chord_factor(c, log.R_body_paper))
-            out[j] = factors
+            directions = (p.chord_directions
+                          and all(log.frames[m].ok for m in range(c.i, c.j + 1)))
+            if directions and p.chord_rotations and c.cov_cross is not None:
+                out[j] = [chord_motion_factor(c, log.R_body_paper)]  # correlated: together
+            elif directions:
+                out[j] = [direction_chord_factor(c, log.R_body_paper)]
+            elif p.chord_rotations:
+                out[j] = [relative_rotation_factor(c, log.R_body_paper)]
         return out
 
     def report(self, k, omega_body, rate_cov, t_cam, sigma_flow, omega_measured=None):
