@@ -145,3 +145,23 @@ def test_chord_motion_factor_jacobians_and_error():
     cov = np.linalg.inv(factor.noiseModel().R().T @ factor.noiseModel().R())
     np.testing.assert_allclose(cov[3:, 3:], C[3:, 3:], rtol=1e-8)
     np.testing.assert_allclose(cov[:3, 3:], Rb @ C[:3, 3:], rtol=1e-8, atol=1e-14)
+
+
+def test_chord_directions_pin_the_far_scenes_foe_and_with_it_q(far_log):
+    """On a far scene each frame's flow trades pitch rate against the FOE; the chords' directions
+    in stage one pin the FOE, and q with it (the rotations alone leave the slow trade)."""
+    log = far_log
+    flows = log_flows(log)
+    result = {}
+    for directions in (False, True):
+        params = GraphParameters(chord_lag_s=1.0, chord_directions=directions,
+                                 chord_rotations=not directions)
+        est = SmootherEstimator(params).estimate(flows, log.camera)
+        result[directions] = evaluate(estimates_to_columns(est), log.truth)
+    rms = {k: np.rad2deg([r[q]["rms"] for q in "pqr"]) for k, r in result.items()}
+    # measured on seeds 4, 5, 6, rotations alone -> directions alone: q 0.120 -> 0.082,
+    # 0.139 -> 0.083, 0.111 -> 0.087 deg/s; p and r within 1.03x; q within 3 sigma 0.89 -> 1.00,
+    # 0.90 -> 0.97, 0.92 -> 0.98 (docs/tuning.md#chord-directions-in-stage-one-session-11)
+    assert rms[True][1] < 0.8 * rms[False][1], rms
+    assert rms[True][0] < 1.1 * rms[False][0] and rms[True][2] < 1.1 * rms[False][2], rms
+    assert result[True]["q"]["within_3sigma"] >= 0.95 > result[False]["q"]["within_3sigma"]

@@ -141,11 +141,15 @@ class GraphParameters:
         relative rotation tying the rates' integral over the pair (:mod:`vgraph.graph.attitude`).
         Default True. docs/tuning.md#attitude-in-stage-one
     chord_directions : bool
-        With chords: that pass (run with ``chord_rotations`` off too) also ties stage one's
-        directions ``T(i..j)`` to each chord's measured direction
-        (:func:`vgraph.graph.chords.direction_chord_factor`): a frame's flow barely tells the
-        FOE from pitch and yaw rate, so without them a slow FOE error of a degree carries q and
-        r with it. Default True. docs/tuning.md#chord-directions-in-stage-one-session-11
+        With chords: stage one's attitude pass (run with ``chord_rotations`` off too) also ties
+        the directions ``T(i..j)`` to each chord's measured direction
+        (:func:`vgraph.graph.chords.direction_chord_factor`; with ``chord_rotations``, one
+        :func:`vgraph.graph.attitude.chord_motion_factor` with the joint covariance). A frame's
+        flow barely tells the FOE from pitch and yaw rate: without them a slow FOE error of a
+        degree carries q and r with it. Default False: on the 20 s flights it takes q's slow
+        error from 0.05 to 0.01 deg/s (q, r 10-30% better, their sigmas honest), but with the
+        rotations it costs the paper flight's alpha and beta 20-40%; with ``chord_rotations``
+        off the angles hold (docs/tuning.md#chord-directions-in-stage-one-session-11).
     stencil_rates : bool
         Offline: a frame's Eq. 38 factor is evaluated at the rates its flow's difference
         measures, the stencil's average of the rate keys it spans
@@ -181,7 +185,7 @@ class GraphParameters:
     chord_lag_s: float | None = None
     rate_walk_huber: float | None = None
     chord_rotations: bool = True
-    chord_directions: bool = True
+    chord_directions: bool = False
     stencil_rates: bool = False
 
     def __post_init__(self):
