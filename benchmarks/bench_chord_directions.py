@@ -1,17 +1,17 @@
 """What the chords' directions add to stage one: the slow, noise-driven q and r error.
 
-For each scenario and seed (the smoother, pixel noise uniform): stage one's attitude pass with
-the chords' rotations alone (``chord_directions=False``, the old default), with their directions
-alone (``chord_rotations=False``) and with both (the default: one joint factor per chord).
-Prints per run the RMS errors (p, q, r deg/s; alpha, beta deg), the RMS of the 31-frame moving
-average of the q and r errors (their slow part), RMS(error / sigma) of q and r, the RMS of
-stage one's direction error (deg, body y and z components: the FOE against the flown velocity)
-and the CPU seconds.
+For each scenario and seed (the smoother, pixel noise uniform): stage one without the
+chords' rotations or directions (``none``; stage two keeps its chords), with their rotations
+alone (``rotations``: the default), with their directions alone (``directions``) and with both
+(``both``: one joint factor per chord). Prints per run the RMS errors (p, q, r deg/s; alpha,
+beta deg), the RMS of the 31-frame moving average of the q and r errors (their slow part),
+RMS(error / sigma) of q and r, the RMS of stage one's direction error (deg, body y and z
+components: the FOE against the flown velocity) and the CPU seconds.
 
 Usage::
 
     python benchmarks/bench_chord_directions.py [--scenarios cruise,paper,low-slow]
-        [--seeds 1,2,3] [--noise 0.5] [--configs rotations,directions,both]
+        [--seeds 1,2,3] [--noise 0.5] [--configs none,rotations,directions,both]
 """
 import argparse
 import time
@@ -26,9 +26,10 @@ from vgraph.graph.chunked import ChunkedSmoother, smooth
 from vgraph.pipeline import make_estimator
 from vgraph.results import estimates_to_columns
 
-CONFIGS = {"rotations": dict(chord_directions=False),
-           "directions": dict(chord_rotations=False),
-           "both": {}}
+CONFIGS = {"none": dict(chord_rotations=False, chord_directions=False),
+           "rotations": dict(chord_rotations=True, chord_directions=False),
+           "directions": dict(chord_rotations=False, chord_directions=True),
+           "both": dict(chord_rotations=True, chord_directions=True)}
 #: Frames of the moving average that separates the slow part of an error (about 1 s at 30 fps).
 SLOW_FRAMES = 31
 

@@ -323,8 +323,9 @@ class GraphEstimator:
         """The offline skeleton: stage one over every frame; the track screening (stage one
         again without the inconsistent tracks, until the set of them settles); with chords,
         stage one again with their measured rotations (:mod:`vgraph.graph.attitude`) and
-        directions; stage two. The FrameEstimates of the frames ``reported`` (a range; default all), in order:
-        a chunk of a long log reports its middle alone (:mod:`vgraph.graph.chunked`)."""
+        directions; stage two. The FrameEstimates of the frames ``reported`` (a range; default
+        all), in order: a chunk of a long log reports its middle alone
+        (:mod:`vgraph.graph.chunked`)."""
         K, sigma = len(log.frames), log.sigma_flow
         run, rates = self._rates(log, progress, "rates")
         chords = run.chords_ending(rates, sigma)
@@ -345,8 +346,8 @@ class GraphEstimator:
         rotations = run.rotation_factors()
         if rotations is not None and self._chords_unexplained(log, run, rates):
             # Stage one again with the chords' rotations and directions, every frame from where
-            # it was. The rotations carry whole stretches out of a weak-parallax valley, slowly (a few
-            # tens of cost units per step): the stopping gain asked is one frame's.
+            # it was. The rotations carry whole stretches out of a weak-parallax valley, slowly
+            # (a few tens of cost units per step): the stopping gain asked is one frame's.
             run, rates = self._rates(log, progress, "rates (long baseline)",
                                      warm=[(r[0], r[1]) for r in rates], keep=[True] * K,
                                      rotations=rotations, moving=1)
