@@ -11,7 +11,9 @@ frame's instantaneous parallax is below the noise (a scene kilometres away). Per
    rotation marginalised out;
 3. a factor over stage two's angle keys ``A(i..j)``: the chord the angles predict (the
    trapezoid sum of the body velocity directions, turned by the attitudes between) against the
-   measured one.
+   measured one; and the same over stage one's directions ``T(i..j)``
+   (:func:`direction_chord_factor`, in its attitude pass), which a frame's flow alone leaves
+   trading with the pitch and yaw rates.
 
 Speed is taken constant over a pair (its changes only reweigh the sum slightly). Each track
 observation serves two pairs (as ``i`` and as ``j``), so each chord's covariance is doubled.
@@ -21,7 +23,7 @@ from functools import partial
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import A
+from gtsam.symbol_shorthand import A, T
 
 from vgraph.factors import track_factors as tf
 from vgraph.factors.gtsam_factors import robust_weights
@@ -114,7 +116,7 @@ def pair_chord(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
         Its covariance with the chord marginalised out (camera j axes), rad^2: the pair's
         relative rotation as a measurement free of the rates.
     """
-    return pair_chords([m_i], [m_j], [Q], [c0], sigma_bearing, kernel, k)[0]
+    return pair_chords([m_i], [m_j], [Q], [c0], sigma_bearing, kernel, k)[0][:4]
 
 
 def _expmaps(v):
@@ -160,8 +162,9 @@ def pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
 
     Returns
     -------
-    list of (c, cov, delta, cov_delta)
-        Per pair, as :func:`pair_chord`.
+    list of (c, cov, delta, cov_delta, cov_cross)
+        Per pair, as :func:`pair_chord`, and the covariance of the rotation correction (3)
+        with the chord (2), shape (3, 2).
     """
     P = len(m_i)
     if P == 0:
@@ -230,7 +233,7 @@ def pair_chords(m_i, m_j, Q, c0, sigma_bearing, kernel, k):
         except np.linalg.LinAlgError:
             C = np.full((5, 5), np.nan)
         # the last step moved c: express the covariance in the basis at c (first order: the same)
-        out.append((c[p], C[3:, 3:], delta[p], C[:3, :3]))
+        out.append((c[p], C[3:, 3:], delta[p], C[:3, :3], C[:3, 3:]))
     return out
 
 
@@ -245,7 +248,11 @@ class Chord:
     covariance (right perturbation, camera j axes, rad^2; inflated as ``cov``);
     ``sigma_bearing``: ray noise, rad. ``Q`` and ``sigma_bearing`` let a track's rays be tested
     against the chord (:func:`chord_residuals`); ``Q`` and ``cov_Q`` constrain stage one's rates
-    (:func:`vgraph.graph.attitude.relative_rotation_factor`).
+    (:func:`vgraph.graph.attitude.relative_rotation_factor`); ``cov_cross`` (3, 2), the
+    covariance of that rotation (as ``cov_Q``) with the chord (as ``cov``), or None: at weak
+    parallax the two are strongly correlated (a pitch of the rotation passes for a tilt of
+    the chord), and stage one takes them together
+    (:func:`vgraph.graph.attitude.chord_motion_factor`).
     """
 
     i: int
@@ -257,6 +264,7 @@ class Chord:
     Q: np.ndarray
     sigma_bearing: float
     cov_Q: np.ndarray
+    cov_cross: np.ndarray = None
 
 
 def measure_chord(frames, R_body_paper, omegas, i, j, sigma_bearing, kernel, k,
@@ -329,7 +337,7 @@ def measure_chords(frames, R_body_paper, omegas, pairs, sigma_bearing, kernel, k
         if setup is None:
             out.append(None)
             continue
-        c, cov, delta, cov_delta = next(solved)
+        c, cov, delta, cov_delta, cov_cross = next(solved)
         if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(cov_delta))):
             out.append(None)
             continue
@@ -341,7 +349,7 @@ def measure_chords(frames, R_body_paper, omegas, pairs, sigma_bearing, kernel, k
         w = np.concatenate([[0.5 * dts[0]], 0.5 * (dts[:-1] + dts[1:]), [0.5 * dts[-1]]])
         out.append(Chord(i, j, c, tangent_basis(c), REUSE_INFLATION * cov,
                          w[:, None, None] * (Q @ R.T), Q[-1], float(sigma_bearing),
-                         REUSE_INFLATION * cov_delta))
+                         REUSE_INFLATION * cov_delta, REUSE_INFLATION * cov_cross))
     return out
 
 
@@ -429,6 +437,23 @@ def chords_residuals(chords, flows):
     return [(ids, zc) for (ids, _, _), zc in zip(pieces, z)]
 
 
+def _predicted_chord(chord, d, Hd=None):
+    """The chord that body velocity directions predict, against the measured one.
+
+    ``d`` (j - i + 1, 3): each frame's unit body velocity direction; ``Hd`` (j - i + 1, 3, n) or
+    None: their derivatives with respect to a frame's ``n`` tangent coordinates. Returns the
+    predicted unit chord in the measured chord's tangent basis (2,) and its Jacobians
+    (j - i + 1, 2, n) (None without ``Hd``)."""
+    S = np.einsum("mij,mj->i", chord.M, d)
+    s = np.linalg.norm(S)
+    c = S / s
+    J = None
+    if Hd is not None:
+        P = chord.basis.T @ (np.eye(3) - np.outer(c, c)) / s  # (2, 3)
+        J = np.einsum("ai,mij,mjb->mab", P, chord.M, Hd)
+    return chord.basis.T @ c, J
+
+
 def _chord_error(chord, keys, this, values, H):
     ab = np.array([values.atVector(key) for key in keys])  # (n, 2)
     ca, sa, cb, sb = np.cos(ab[:, 0]), np.sin(ab[:, 0]), np.cos(ab[:, 1]), np.sin(ab[:, 1])
@@ -437,18 +462,16 @@ def _chord_error(chord, keys, this, values, H):
     # np.column_stack's checks cost more than the arithmetic at 46 frames)
     d = np.empty((n, 3))
     d[:, 0], d[:, 1], d[:, 2] = ca * cb, sb, sa * cb
-    S = np.einsum("mij,mj->i", chord.M, d)
-    s = np.linalg.norm(S)
-    c = S / s
+    Hd = None
     if H is not None:
-        P = chord.basis.T @ (np.eye(3) - np.outer(c, c)) / s  # (2, 3)
         Hd = np.zeros((n, 3, 2))  # d d / d (alpha, beta) per frame
         Hd[:, 0, 0], Hd[:, 2, 0] = -sa * cb, ca * cb
         Hd[:, 0, 1], Hd[:, 1, 1], Hd[:, 2, 1] = -ca * sb, cb, -sa * sb
-        J = np.einsum("ai,mij,mjb->mab", P, chord.M, Hd)
+    e, J = _predicted_chord(chord, d, Hd)
+    if H is not None:
         for m in range(n):
             H[m] = J[m]  # GTSAM copies it into a column-major matrix
-    return chord.basis.T @ c
+    return e
 
 
 def chord_factor(chord):
@@ -457,3 +480,74 @@ def chord_factor(chord):
     keys = [A(m) for m in range(chord.i, chord.j + 1)]
     return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Covariance(chord.cov), keys,
                               partial(_chord_error, chord, keys))
+
+
+def unit3_bases(p):
+    """GTSAM's ``Unit3.basis()`` of many unit vectors ``p`` (n, 3) at once, shape (n, 3, 2): the
+    first column ``p x axis`` normalised (``axis`` the unit axis of ``p``'s smallest
+    magnitude, ties to the earlier), the second ``p`` cross the first. The tangent a ``Unit3``
+    key retracts along: ``d point3 / d tangent``."""
+    a = np.abs(p)
+    x = (a[:, 0] <= a[:, 1]) & (a[:, 0] <= a[:, 2])
+    y = ~x & (a[:, 1] <= a[:, 2])
+    axis = np.zeros_like(p)
+    axis[x, 0], axis[y, 1], axis[~x & ~y, 2] = 1.0, 1.0, 1.0
+    b1 = np.cross(p, axis)
+    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+    return np.stack([b1, np.cross(p, b1)], axis=2)
+
+
+def _direction_chord_error(chord, keys, R_body_paper, this, values, H):
+    # one read per key and the tangent bases in numpy: a pair spans 46 keys, and GTSAM's
+    # point3(H) per key cost most of the factor
+    t = np.array([values.atUnit3(key).point3() for key in keys])
+    e, J = _predicted_chord(chord, t @ R_body_paper.T,
+                            None if H is None else np.matmul(R_body_paper, unit3_bases(t)))
+    if H is not None:
+        for m in range(len(keys)):
+            H[m] = J[m]
+    return e
+
+
+def direction_chord_factor(chord, R_body_paper):
+    """Factor over stage one's directions ``T(i) .. T(j)`` (``Unit3``, paper camera axes): the
+    chord they predict (as :func:`chord_factor` from the angles), in the measured chord's
+    tangent basis (2,), with the measured covariance. A chord sees the parallax of a second or
+    more, which a frame's flow lacks; without it the directions wander by a degree over a
+    second, and the rates with them (docs/tuning.md#chord-directions-in-stage-one-session-11)."""
+    keys = [T(m) for m in range(chord.i, chord.j + 1)]
+    return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Covariance(chord.cov), keys,
+                              partial(_direction_chord_error, chord, keys,
+                                      np.asarray(R_body_paper, dtype=float)))
+
+
+#: A chord's measured direction is unexplained by stage one's directions when its chi^2 (2 dof)
+#: exceeds this (the 0.999 quantile).
+UNEXPLAINED_DIRECTION_CHI2 = 13.82
+
+
+def unexplained_directions(chords, directions, R_body_paper):
+    """Chords whose measured direction stage one's directions miss (chi^2 above
+    :data:`UNEXPLAINED_DIRECTION_CHI2`): pairs where the chords' directions will move them.
+
+    Parameters
+    ----------
+    chords : iterable of Chord
+    directions : sequence of (3,) arrays or None
+        Stage one's unit translation direction per frame, paper camera axes (None: no features).
+    R_body_paper : array, shape (3, 3)
+
+    Returns
+    -------
+    list of Chord
+    """
+    Rb = np.asarray(R_body_paper, dtype=float)
+    out = []
+    for c in chords:
+        ts = directions[c.i:c.j + 1]
+        if any(t is None for t in ts):
+            continue
+        e, _ = _predicted_chord(c, np.asarray(ts, dtype=float) @ Rb.T)
+        if e @ np.linalg.solve(c.cov, e) > UNEXPLAINED_DIRECTION_CHI2:
+            out.append(c)
+    return out

@@ -140,6 +140,16 @@ class GraphParameters:
         With chords: stage one is solved once more with attitude keys, each chord's measured
         relative rotation tying the rates' integral over the pair (:mod:`vgraph.graph.attitude`).
         Default True. docs/tuning.md#attitude-in-stage-one
+    chord_directions : bool
+        With chords: stage one's attitude pass (run with ``chord_rotations`` off too) also ties
+        the directions ``T(i..j)`` to each chord's measured direction
+        (:func:`vgraph.graph.chords.direction_chord_factor`; with ``chord_rotations``, one
+        :func:`vgraph.graph.attitude.chord_motion_factor` with the joint covariance). A frame's
+        flow barely tells the FOE from pitch and yaw rate: without them a slow FOE error of a
+        degree carries q and r with it. Default False: on the 20 s flights it takes q's slow
+        error from 0.05 to 0.01 deg/s (q, r 10-30% better, their sigmas honest), but with the
+        rotations it costs the paper flight's alpha and beta 20-40%; with ``chord_rotations``
+        off the angles hold (docs/tuning.md#chord-directions-in-stage-one-session-11).
     stencil_rates : bool
         Offline: a frame's Eq. 38 factor is evaluated at the rates its flow's difference
         measures, the stencil's average of the rate keys it spans
@@ -184,6 +194,7 @@ class GraphParameters:
     chord_lag_s: float | None = None
     rate_walk_huber: float | None = None
     chord_rotations: bool = True
+    chord_directions: bool = False
     stencil_rates: bool = False
     rate_acceleration_psd: float | str | None = None
     rate_acceleration_huber: float = 1.345
