@@ -140,6 +140,15 @@ def test_chords_solved_together_match_each_solved_alone():
         np.testing.assert_allclose(z, z_1, rtol=1e-9, atol=1e-12)
 
 
+def _random_chord(Chord, rng, start, n):
+    """A chord over frames ``start .. start + n - 1`` with a random direction, basis and
+    per-frame matrices (a Jacobian test's, not a flight's)."""
+    basis = np.linalg.qr(rng.normal(size=(3, 3)))[0][:, :2]
+    return Chord(start, start + n - 1, np.cross(basis[:, 0], basis[:, 1]), basis,
+                 np.array([[2e-4, 5e-5], [5e-5, 1e-4]]), rng.normal(size=(n, 3, 3)), np.eye(3),
+                 1e-3, np.eye(3))
+
+
 def test_chord_factor_jacobians_match_numerical_derivatives():
     """The chord factor's analytic Jacobian with respect to each frame's (alpha, beta) equals
     gtsam's numerical derivative of its whitened error; its unwhitened error is the chord the
@@ -151,10 +160,8 @@ def test_chord_factor_jacobians_match_numerical_derivatives():
 
     rng = np.random.default_rng(0)
     n = 6
-    basis = np.linalg.qr(rng.normal(size=(3, 3)))[0][:, :2]
-    chord = Chord(3, 3 + n - 1, np.cross(basis[:, 0], basis[:, 1]), basis,
-                  np.array([[2e-4, 5e-5], [5e-5, 1e-4]]), rng.normal(size=(n, 3, 3)), np.eye(3),
-                  1e-3, np.eye(3))
+    chord = _random_chord(Chord, rng, 3, n)
+    basis = chord.basis
     factor = chord_factor(chord)
     values = gtsam.Values()
     angles = rng.normal(scale=0.2, size=(n, 2))
@@ -187,10 +194,8 @@ def test_direction_chord_factor_jacobians_match_numerical_derivatives():
 
     rng = np.random.default_rng(0)
     n = 5
-    basis = np.linalg.qr(rng.normal(size=(3, 3)))[0][:, :2]
-    chord = Chord(2, 2 + n - 1, np.cross(basis[:, 0], basis[:, 1]), basis,
-                  np.array([[2e-4, 5e-5], [5e-5, 1e-4]]), rng.normal(size=(n, 3, 3)), np.eye(3),
-                  1e-3, np.eye(3))
+    chord = _random_chord(Chord, rng, 2, n)
+    basis = chord.basis
     Rb = gtsam.Rot3.RzRyRx(0.1, -0.4, 0.3).matrix()  # a camera mount
     factor = direction_chord_factor(chord, Rb)
     values = gtsam.Values()

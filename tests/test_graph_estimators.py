@@ -464,24 +464,14 @@ def test_the_logs_end_frames_carry_their_noise_and_no_acceleration_bias():
         assert err < 3 * est["sigma_p_rad_s"][k], k
 
 
-def test_rate_slope_change_jacobians_and_its_sigma_under_the_walk():
-    """The log's-end slope prior: analytic Jacobians equal gtsam's numerical derivatives, its
-    residual is zero on rates linear in time (uneven steps), and its sigma is the spread the
-    rates' random walk gives the residual (a seeded Monte Carlo)."""
-    from types import SimpleNamespace
-
+def _three_rate_factor_error(factor, rng, dt):
+    """``error(a, b, c)`` of a factor over W(0), W(1), W(2), after checking that its analytic
+    Jacobians equal gtsam's numerical derivatives and that it is zero on rates linear in time
+    over the steps ``dt[1]``, ``dt[2]``."""
     import gtsam
     from gtsam.symbol_shorthand import W
     from gtsam.utils.numerical_derivative import (numericalDerivative31, numericalDerivative32,
                                                   numericalDerivative33)
-
-    from vgraph.graph.priors import rate_slope_change
-
-    rng = np.random.default_rng(0)
-    dt = np.array([0.033, 0.030, 0.036])
-    log = SimpleNamespace(dt_s=dt, params=SimpleNamespace(rate_psd=3e-3))
-    factor = rate_slope_change(2, log)
-    w = rng.normal(size=(3, 3))
 
     def error(a, b, c):
         v = gtsam.Values()
@@ -489,6 +479,7 @@ def test_rate_slope_change_jacobians_and_its_sigma_under_the_walk():
             v.insert(W(k), x)
         return factor.unwhitenedError(v)
 
+    w = rng.normal(size=(3, 3))
     values = gtsam.Values()
     for k in range(3):
         values.insert(W(k), w[k])
@@ -497,6 +488,22 @@ def test_rate_slope_change_jacobians_and_its_sigma_under_the_walk():
         np.testing.assert_allclose(H[:, 3 * j:3 * j + 3], nd(error, *w), rtol=1e-6, atol=1e-8)
     slope, t = rng.normal(size=3), np.array([0.0, dt[1], dt[1] + dt[2]])
     np.testing.assert_allclose(error(*(0.1 + np.outer(t, slope))), 0.0, atol=1e-12)
+    return error
+
+
+def test_rate_slope_change_jacobians_and_its_sigma_under_the_walk():
+    """The log's-end slope prior: analytic Jacobians equal gtsam's numerical derivatives, its
+    residual is zero on rates linear in time (uneven steps), and its sigma is the spread the
+    rates' random walk gives the residual (a seeded Monte Carlo)."""
+    from types import SimpleNamespace
+
+    from vgraph.graph.priors import rate_slope_change
+
+    rng = np.random.default_rng(0)
+    dt = np.array([0.033, 0.030, 0.036])
+    log = SimpleNamespace(dt_s=dt, params=SimpleNamespace(rate_psd=3e-3))
+    factor = rate_slope_change(2, log)
+    error = _three_rate_factor_error(factor, rng, dt)
     steps = rng.normal(size=(4000, 2, 3)) * np.sqrt(3e-3 * dt[1:])[None, :, None]
     walks = np.concatenate([np.zeros((4000, 1, 3)), np.cumsum(steps, axis=1)], axis=1)
     r = np.array([error(*x) for x in walks])
@@ -511,9 +518,6 @@ def test_rate_acceleration_jacobians_and_its_sigma_under_a_walking_acceleration(
     from types import SimpleNamespace
 
     import gtsam
-    from gtsam.symbol_shorthand import W
-    from gtsam.utils.numerical_derivative import (numericalDerivative31, numericalDerivative32,
-                                                  numericalDerivative33)
 
     from vgraph.graph.priors import rate_acceleration
 
@@ -523,22 +527,7 @@ def test_rate_acceleration_jacobians_and_its_sigma_under_a_walking_acceleration(
     log = SimpleNamespace(dt_s=dt, acceleration_psd=np.full(3, psd),
                           params=GraphParameters(rate_acceleration_huber=np.inf))
     factor = rate_acceleration(2, log)
-
-    def error(a, b, c):
-        v = gtsam.Values()
-        for k, x in enumerate((a, b, c)):
-            v.insert(W(k), x)
-        return factor.unwhitenedError(v)
-
-    w = rng.normal(size=(3, 3))
-    values = gtsam.Values()
-    for k in range(3):
-        values.insert(W(k), w[k])
-    H = factor.linearize(values).jacobian()[0] * factor.noiseModel().sigmas()[0]
-    for j, nd in enumerate((numericalDerivative31, numericalDerivative32, numericalDerivative33)):
-        np.testing.assert_allclose(H[:, 3 * j:3 * j + 3], nd(error, *w), rtol=1e-6, atol=1e-8)
-    slope, t = rng.normal(size=3), np.array([0.0, dt[1], dt[1] + dt[2]])
-    np.testing.assert_allclose(error(*(0.1 + np.outer(t, slope))), 0.0, atol=1e-12)
+    error = _three_rate_factor_error(factor, rng, dt)
     # rates whose acceleration walks: sub-steps of h over the two intervals, one axis
     n_sub, runs = 60, 3000
     h = np.concatenate([np.full(n_sub, dt[1] / n_sub), np.full(n_sub, dt[2] / n_sub)])
