@@ -38,8 +38,10 @@ def setting(text):
 def run(log, flows, mode, psd):
     """(RMS (5,) in deg/s and deg, z_rms (5,), CPU s, the densities used or None)."""
     estimator = make_estimator(mode, rate_acceleration_psd=None if psd == "off" else psd)
-    used = prepare_log(flows, log.camera, estimator.params,
-                       causal=estimator.causal).acceleration_psd
+    used = None      # what auto chose: the log prepared once more (its J3 solves again)
+    if psd == "auto":
+        used = prepare_log(flows, log.camera, estimator.params,
+                           causal=estimator.causal).acceleration_psd
     t0 = time.process_time()
     est = (smooth(estimator, flows, log.camera) if mode == "smoother"
            else estimator.estimate(flows, log.camera))

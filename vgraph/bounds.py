@@ -323,7 +323,7 @@ def posterior_bound(truths, camera, sigma_px, params=None, errors_in_variables=T
     # the priors module reads the walk's settings and times from a prepared log
     # (Gaussian walk: the bound is the linear-Gaussian posterior, as the offline smoother's)
     log = SimpleNamespace(params=params, dt_s=dt, frames=[SimpleNamespace(t_s=x) for x in t_s],
-                          rate_walk_huber=np.inf)
+                          rate_walk_huber=np.inf, acceleration_psd=None)
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     has_t, last = [], None
     for k, ft in enumerate(truths):

@@ -49,7 +49,7 @@ def rate_walk(k, log, loose=False):
     sigma = np.sqrt(log.params.rate_psd * log.dt_s[k])
     if loose:
         sigma *= END_WALK_LOOSENING
-    if getattr(log, "acceleration_psd", None) is not None:
+    if log.acceleration_psd is not None:
         sigma *= ACCELERATION_WALK_LOOSENING
     noise = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
     if np.isfinite(log.rate_walk_huber):
@@ -69,6 +69,14 @@ def _slope_change_error(dt_a, dt_b, this, values, H):
     return (wc - wb) / dt_b - (wb - wa) / dt_a
 
 
+def _slope_factor(k, log, noise):
+    """The change of the rates' slope over ``W(k-2), W(k-1), W(k)`` (:func:`_slope_change_error`)
+    under ``noise``."""
+    dt_a, dt_b = float(log.dt_s[k - 1]), float(log.dt_s[k])
+    return gtsam.CustomFactor(noise, [W(k - 2), W(k - 1), W(k)],
+                              partial(_slope_change_error, dt_a, dt_b))
+
+
 def rate_slope_change(k, log):
     """``(W(k) - W(k-1)) / dt_k - (W(k-1) - W(k-2)) / dt_{k-1}`` ~ ``N(0, rate_psd (1 / dt_k +
     1 / dt_{k-1}))``, rad/s^2: the change of the rates' slope over three frames, which the walk
@@ -77,8 +85,7 @@ def rate_slope_change(k, log):
     neighbour's rates (error ``dt`` times the first)."""
     dt_a, dt_b = float(log.dt_s[k - 1]), float(log.dt_s[k])
     sigma = np.sqrt(log.params.rate_psd * (1.0 / dt_a + 1.0 / dt_b))
-    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(3, sigma),
-                              [W(k - 2), W(k - 1), W(k)], partial(_slope_change_error, dt_a, dt_b))
+    return _slope_factor(k, log, gtsam.noiseModel.Isotropic.Sigma(3, sigma))
 
 
 def rate_acceleration(k, log):
@@ -94,8 +101,7 @@ def rate_acceleration(k, log):
     if np.isfinite(p.rate_acceleration_huber):
         noise = gtsam.noiseModel.Robust.Create(
             gtsam.noiseModel.mEstimator.Huber.Create(p.rate_acceleration_huber), noise)
-    return gtsam.CustomFactor(noise, [W(k - 2), W(k - 1), W(k)],
-                              partial(_slope_change_error, dt_a, dt_b))
+    return _slope_factor(k, log, noise)
 
 
 def angle_walk(k, log):

@@ -59,16 +59,10 @@ def _prior_bands(dt, walk_psd, acceleration_psd, first_sigma):
         a, b = dt[1:-1], dt[2:]
         c = np.stack([1.0 / a, -(1.0 / a + 1.0 / b), 1.0 / b])          # (3, n-2)
         v = 1.0 / (acceleration_psd[:, None] * (a + b)[None, :] / 3.0)  # (L, n-2)
-        for i in range(3):
-            for j in range(3):
-                term = v * (c[i] * c[j])[None, :]
-                lo = min(i, j)
-                if i == j:
-                    d0[:, lo:lo + n - 2] += term
-                elif abs(i - j) == 1:
-                    d1[:, lo:lo + n - 2] += term / 2.0     # (i, j) and (j, i) both counted
-                else:
-                    d2[:, :] += term / 2.0
+        bands = (d0, d1, d2)
+        for i in range(3):                # row k-2+i of each slope row, with column k-2+j
+            for j in range(i, 3):
+                bands[j - i][:, i:i + n - 2] += v * (c[i] * c[j])[None, :]
     return d0, d1, d2
 
 
@@ -142,15 +136,15 @@ def log_likelihoods(t_s, y, sigma, walk_psd, acceleration_psd, first_sigma=3.0):
     """
     dt = np.diff(np.asarray(t_s, float), prepend=t_s[0])
     d0, d1, d2 = _prior_bands(dt, walk_psd, np.asarray(acceleration_psd, float), first_sigma)
-    info = np.where(np.isfinite(sigma), 1.0 / sigma ** 2, 0.0)
-    b = info * np.where(np.isfinite(sigma), y, 0.0)
+    measured = np.isfinite(sigma)
+    info = np.where(measured, 1.0 / sigma ** 2, 0.0)
+    y = np.where(measured, y, 0.0)
     prior = _banded_cholesky(d0, d1, d2)
     post = _banded_cholesky(d0 + info, d1, d2)
-    z = _forward(post, b)
+    z = _forward(post, info * y)
     x = _backward(post, z)
-    quad = np.sum(info * np.where(np.isfinite(sigma), y, 0.0) ** 2, axis=1) - np.sum(z * z, axis=1)
+    quad = np.sum(info * y ** 2, axis=1) - np.sum(z * z, axis=1)
     logdet = 2.0 * (np.sum(np.log(post[0]), axis=1) - np.sum(np.log(prior[0]), axis=1))
-    measured = np.isfinite(sigma)
     return -0.5 * (quad + logdet) + np.sum(np.log(np.where(measured, info, 1.0)), axis=1) / 2, x
 
 
@@ -195,7 +189,7 @@ def acceleration_psd(t_s, omega, scale, walk_psd, grid=ACCELERATION_PSD_GRID):
         noise = max(1.4826 * float(np.median(np.abs(d3))) / np.sqrt(20.0), 1e-9)
         sigma = np.where(ok, noise * scale, np.inf)
         lanes, bound = len(grid), WINSOR_SIGMAS * sigma
-        # pulled in to their running median: a fit would follow the outliers it should cut
+        # pulled in to their robust local line: a fit would follow the outliers it should cut
         line = running_line(t_s, y, MEDIAN_FRAMES)
         line = np.where(np.isfinite(line), line, y)
         yy = np.where(ok, np.clip(y, line - bound, line + bound), 0.0)
