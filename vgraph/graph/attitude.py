@@ -23,7 +23,7 @@ from gtsam.symbol_shorthand import T, W
 
 from vgraph.factors import track_factors as tf
 
-from .chords import _predicted_chord, attitude_chains, unit3_bases
+from .chords import attitude_chains, directions_chord
 
 #: Sigma of the first attitude's prior, rad: it only fixes the gauge (nothing else sees it).
 GAUGE_SIGMA_RAD = 1e-3
@@ -73,9 +73,7 @@ def _chord_motion_error(chord, keys, Rb, measured_T, this, values, H):
     rel = values.atRot3(keys[0]).between(values.atRot3(keys[1])).matrix()
     H_log = np.zeros((3, 3), order="F")
     e_rot = gtsam.Rot3.Logmap(gtsam.Rot3(measured_T @ rel), H_log)
-    t = np.array([values.atUnit3(key).point3() for key in keys[2:]])
-    e_dir, J = _predicted_chord(chord, t @ Rb.T,
-                                None if H is None else np.matmul(Rb, unit3_bases(t)))
+    e_dir, J = directions_chord(chord, values, keys[2:], Rb, H is not None)
     if H is not None:
         # right perturbations: R_j's enters through Logmap's derivative, R_i's turned into R_j's
         H[0] = np.vstack([-H_log @ rel.T, np.zeros((2, 3))])

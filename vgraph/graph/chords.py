@@ -497,12 +497,18 @@ def unit3_bases(p):
     return np.stack([b1, np.cross(p, b1)], axis=2)
 
 
-def _direction_chord_error(chord, keys, R_body_paper, this, values, H):
-    # one read per key and the tangent bases in numpy: a pair spans 46 keys, and GTSAM's
-    # point3(H) per key cost most of the factor
+def directions_chord(chord, values, keys, R_body_paper, jacobians=True):
+    """The chord stage one's directions ``keys`` (``Unit3``, paper camera axes) predict, in the
+    measured chord's tangent basis (2,), and its Jacobians with respect to each key's tangent
+    (len(keys), 2, 2), None without ``jacobians``. One read per key and the tangent bases in
+    numpy: a pair spans 46 keys, and GTSAM's ``point3(H)`` per key cost most of the factor."""
     t = np.array([values.atUnit3(key).point3() for key in keys])
-    e, J = _predicted_chord(chord, t @ R_body_paper.T,
-                            None if H is None else np.matmul(R_body_paper, unit3_bases(t)))
+    return _predicted_chord(chord, t @ R_body_paper.T,
+                            np.matmul(R_body_paper, unit3_bases(t)) if jacobians else None)
+
+
+def _direction_chord_error(chord, keys, R_body_paper, this, values, H):
+    e, J = directions_chord(chord, values, keys, R_body_paper, H is not None)
     if H is not None:
         for m in range(len(keys)):
             H[m] = J[m]
